@@ -34,6 +34,7 @@ __all__ = [
     "OutputError",
     "OutputExistsError",
     "UnknownNameError",
+    "ViewerWarning",
 ]
 
 
@@ -100,3 +101,7 @@ class LogDamageWarning(UserWarning):
 
     The message names the file and the byte offset, and says what was lost (bytes, a time range).
     """
+
+
+class ViewerWarning(UserWarning):
+    """A live viewer cannot be reached or went away (the address named); the other outputs are written as usual."""

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import LogFormatError
-from .schema import WORLD_FRAME, LogHeader, Topic
+from .schema import LogHeader, Topic
 
 __all__ = [
     "CDR_LE_HEADER",
@@ -54,6 +54,7 @@ class Layout:
         self._fields: list[tuple[str, int, str, int]] = []  # name, offset, base dtype, count (0 = scalar)
         self._variable: list[tuple[int, int]] = []
         self.empty: dict[str, tuple[str, int]] = {}  # zero-length array fields: name -> (dtype, 0)
+        self.stamp_offsets: list[int] = []  # every builtin_interfaces/Time field (the Encoder writes them all)
 
     # ------------------------------------------------------------------ building
     def _align(self, size: int) -> None:
@@ -91,11 +92,30 @@ class Layout:
         return self
 
     def stamp(self) -> Layout:
+        """A ``builtin_interfaces/Time``; fields ``sec``, ``nanosec`` (the i-th later one ``sec_<i>``,
+        ``nanosec_<i>``: a TFMessage has one per transform). :meth:`Encoder.pack` writes every stamp."""
         self._align(4)
-        self.stamp_offset = len(self._buf)
-        self._var("sec", "<i4", 0, 4)
-        self._var("nanosec", "<u4", 0, 4)
+        suffix = f"_{len(self.stamp_offsets)}" if self.stamp_offsets else ""
+        self.stamp_offsets.append(len(self._buf))
+        self.stamp_offset = self.stamp_offsets[0]
+        self._var("sec" + suffix, "<i4", 0, 4)
+        self._var("nanosec" + suffix, "<u4", 0, 4)
         return self
+
+    def const(self, fmt: str, values: Sequence[float] | Sequence[int], label: str) -> Layout:
+        """Constant primitives (``struct`` format ``fmt`` of one type: ``<i``, ``<I``, ``<f``, ``<d``, ``<B``),
+        aligned to their size: fields of a message that never change within a log (a marker's type and colour)."""
+        size = struct.calcsize(fmt)
+        self._align(size)
+        self._const(struct.pack(fmt[0] + fmt[1:] * len(values), *values), label)
+        return self
+
+    def f64_slots(self, names: Sequence[str]) -> np.ndarray:
+        """Indices of the float64 fields ``names`` (concatenated, in order) in :attr:`Encoder.f64`, the float64 view
+        of a message from byte 4: one fancy-indexed assignment fills many fields."""
+        offsets = {name: (offset, count) for name, offset, base, count in self._fields if base == "<f8"}
+        return np.concatenate([(offsets[n][0] - 4) // 8 + np.arange(max(offsets[n][1], 1)) for n in names]).astype(
+            np.intp)
 
     def f64_array(self, name: str, count: int) -> Layout:
         """``count`` float64 without a length prefix (fixed-size fields such as a Vector3)."""
@@ -175,14 +195,24 @@ class Encoder:
             name: rec[name][0] for name in (layout.dtype.names or ()) if name not in ("sec", "nanosec")
         }
         self._stamp_offset = layout.stamp_offset
+        self.f64 = np.frombuffer(self.buf, dtype="<f8", offset=4, count=(len(self.buf) - 4) // 8)  # see f64_slots
+        stamps = np.asarray(layout.stamp_offsets, dtype=np.intp) // 4
+        self._u32 = np.frombuffer(self.buf, dtype="<u4", count=len(self.buf) // 4) if len(stamps) > 1 else None
+        self._sec_index, self._nanosec_index = stamps, stamps + 1
 
     def pack(self, sec: int, nanosec: int) -> bytes:
-        _STAMP.pack_into(self.buf, self._stamp_offset, sec, nanosec)
+        """The message with every stamp set to ``(sec, nanosec)``, as bytes (the buffer stays for the next one)."""
+        if self._u32 is None:
+            _STAMP.pack_into(self.buf, self._stamp_offset, sec, nanosec)
+        else:
+            self._u32[self._sec_index] = sec  # sec >= 0 (the writer's t_ns >= 0): the same bytes as int32
+            self._u32[self._nanosec_index] = nanosec
         return bytes(self.buf)
 
 
 def layouts(header: LogHeader) -> dict[Topic, Layout]:
-    """The byte layout of every fixed-layout channel for this header's sizes."""
+    """The byte layout of every fixed-layout channel of :mod:`.schema` for this header's sizes (``/tf``, which
+    depends on the robot's tree, and the standard topics: :mod:`.standard`)."""
     n, nq, nv, nc, p = header.n_joints, header.nq, header.nv, header.n_contacts, header.n_truth_points
     base = header.base_link
 
@@ -201,16 +231,6 @@ def layouts(header: LogHeader) -> dict[Topic, Layout]:
     return {
         Topic.JOINT_STATES: joint_state(Topic.JOINT_STATES),
         Topic.JOINT_STATES_DESIRED: joint_state(Topic.JOINT_STATES_DESIRED),
-        Topic.TF: (
-            Layout(Topic.TF)
-            .u32(1, "length of transforms")
-            .stamp()
-            .string(WORLD_FRAME, "header.frame_id")
-            .string(base, "child_frame_id")
-            .f64_array("translation", 3)
-            .f64_array("rotation", 4)
-            .build()
-        ),
         Topic.BASE_TWIST: (
             Layout(Topic.BASE_TWIST)
             .stamp()

@@ -17,6 +17,17 @@ Channels (:data:`CHANNELS`, in registration order)::
     /fbid/contact_truth     fbid_msgs/msg/ContactTruth   simulator ground truth per point (optional)
     /fbid/events            fbid_msgs/msg/Event          contact switches, pushes, falls, ...
 
+and the standard messages viewers read (Foxglove, RViz, PlotJuggler, ``rerun mcap convert``)::
+
+    /tf                     (above) also every moving joint's parent -> child link, as robot_state_publisher
+    /tf_static              tf2_msgs/msg/TFMessage       fixed joints and the feet's wrench frames, once (latched)
+    /rosout                 rcl_interfaces/msg/Log       every event, at its stamp
+    /fbid/wrench/<source>/<foot>  geometry_msgs/msg/WrenchStamped  per control frame, in the foot's wrench frame:
+                            truth (simulator), pred (the controller's eq-17 prediction, feedforward controllers)
+    /fbid/wrench_markers/<source> visualization_msgs/msg/MarkerArray  the same forces as arrows (3D panels)
+
+``fbid replay --mcap OUT.mcap`` writes its results under :data:`REPLAY_NAMESPACE` (:func:`wrench_topic`).
+
 Run parameters are one MCAP metadata record named :data:`METADATA_NAME` with string values (JSON for
 nested ones), keys :class:`MetaKey`; :class:`LogHeader` is its typed, validated form. The URDF is also
 the attachment :data:`URDF_ATTACHMENT`.
@@ -38,6 +49,15 @@ from typing import Any
 
 from ..errors import InputError, LogFormatError, ModelError, ModelMismatchError, UnknownNameError
 from ..robot.spec import RobotSpec
+from .msgdefs import HEADER as _HEADER
+from .msgdefs import LATCHED_QOS, LOG, MARKER_ARRAY, WRENCH_STAMPED, MessageDefinition
+from .msgdefs import QUATERNION as _QUATERNION
+from .msgdefs import TIME as _TIME
+from .msgdefs import TRANSFORM as _TRANSFORM
+from .msgdefs import TRANSFORM_STAMPED as _TRANSFORM_STAMPED
+from .msgdefs import TWIST as _TWIST
+from .msgdefs import VECTOR3 as _VECTOR3
+from .msgdefs import concatenate as _concatenate
 
 __all__ = [
     "BASE_ANGULAR",
@@ -48,11 +68,22 @@ __all__ = [
     "CONTACT_TRUTH",
     "CONTROL_FRAME",
     "EVENT",
+    "EVENT_LOG_LEVELS",
+    "FBID_NAMESPACE",
     "FRAME_TOPICS",
     "JOINT_STATE",
+    "LATCHED_QOS",
+    "LOG",
+    "LOG_DEBUG",
+    "LOG_ERROR",
+    "LOG_FATAL",
+    "LOG_INFO",
+    "LOG_WARN",
+    "MARKER_ARRAY",
     "MESSAGE_ENCODING",
     "METADATA_NAME",
     "PROFILE",
+    "REPLAY_NAMESPACE",
     "SCHEMA_ENCODING",
     "SCHEMA_VERSION",
     "STRING",
@@ -61,6 +92,7 @@ __all__ = [
     "URDF_ATTACHMENT",
     "URDF_MEDIA_TYPE",
     "WORLD_FRAME",
+    "WRENCH_STAMPED",
     "ChannelSpec",
     "EventKind",
     "LogHeader",
@@ -68,6 +100,9 @@ __all__ = [
     "MetaKey",
     "NamedSizes",
     "Topic",
+    "ros_name",
+    "wrench_markers_topic",
+    "wrench_topic",
 ]
 
 SCHEMA_VERSION = "1"
@@ -97,6 +132,8 @@ class Topic(StrEnum):
     CONTROL = "/fbid/control"
     CONTACT_TRUTH = "/fbid/contact_truth"
     EVENTS = "/fbid/events"
+    TF_STATIC = "/tf_static"
+    ROSOUT = "/rosout"
 
 
 class EventKind(StrEnum):
@@ -109,6 +146,31 @@ class EventKind(StrEnum):
     SLIP = "slip"
     STUMBLE = "stumble"
     END = "end"
+
+
+#: ``rcl_interfaces/msg/Log`` levels of the event kinds (others: INFO).
+LOG_DEBUG, LOG_INFO, LOG_WARN, LOG_ERROR, LOG_FATAL = 10, 20, 30, 40, 50
+EVENT_LOG_LEVELS = {"fall": LOG_ERROR, "slip": LOG_WARN, "stumble": LOG_WARN, "interrupted": LOG_WARN}
+
+FBID_NAMESPACE = "/fbid"  # the recorder's own topics
+REPLAY_NAMESPACE = "/fbid/replay"  # fbid replay --mcap: results beside the input's topics, without collisions
+
+
+def ros_name(token: str) -> str:
+    """``token`` as one token of a ROS topic name (letters, digits, ``_``; not starting with a digit)."""
+    out = "".join(ch if ch.isascii() and (ch.isalnum() or ch == "_") else "_" for ch in token)
+    return out if out and not out[0].isdigit() else f"_{out}"
+
+
+def wrench_topic(source: str, foot: str, namespace: str = FBID_NAMESPACE) -> str:
+    """``<namespace>/wrench/<source>/<foot>``: the WrenchStamped topic of force source ``source`` (truth, pred,
+    est, eq6, ...) at foot ``foot``."""
+    return f"{namespace}/wrench/{ros_name(source)}/{ros_name(foot)}"
+
+
+def wrench_markers_topic(source: str, namespace: str = FBID_NAMESPACE) -> str:
+    """``<namespace>/wrench_markers/<source>``: the MarkerArray topic (one arrow per foot) of ``source``."""
+    return f"{namespace}/wrench_markers/{ros_name(source)}"
 
 
 class MetaKey(StrEnum):
@@ -132,37 +194,6 @@ class MetaKey(StrEnum):
 # Message definitions (ros2msg text as ros2 bag writes it: the message, then each dependency
 # after a line of 80 '=' and a "MSG: pkg/Name" line).
 # ---------------------------------------------------------------------------------------------
-_SEPARATOR = "=" * 80
-
-_TIME = "int32 sec\nuint32 nanosec\n"
-_HEADER = "builtin_interfaces/Time stamp\nstring frame_id\n"
-_VECTOR3 = "float64 x\nfloat64 y\nfloat64 z\n"
-_QUATERNION = "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
-_TRANSFORM = "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n"
-_TRANSFORM_STAMPED = "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n"
-_TWIST = "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"
-
-
-def _concatenate(main: str, *deps: tuple[str, str]) -> str:
-    parts = [main]
-    for name, text in deps:
-        parts.append(f"{_SEPARATOR}\nMSG: {name}\n{text}")
-    return "\n".join(parts)
-
-
-@dataclass(frozen=True)
-class MessageDefinition:
-    """A message type: its name (``pkg/msg/Name``) and concatenated ``ros2msg`` definition text."""
-
-    name: str
-    text: str
-
-    @property
-    def data(self) -> bytes:
-        """The MCAP Schema record's data: the definition text, UTF-8."""
-        return self.text.encode()
-
-
 STRING = MessageDefinition("std_msgs/msg/String", "string data\n")
 
 JOINT_STATE = MessageDefinition(
@@ -247,17 +278,20 @@ class ChannelSpec:
     topic: Topic
     message: MessageDefinition
     required: bool = True
+    latched: bool = False  # written once; rosbag2 QoS metadata LATCHED_QOS
 
 
 CHANNELS: tuple[ChannelSpec, ...] = (
-    ChannelSpec(Topic.ROBOT_DESCRIPTION, STRING),
+    ChannelSpec(Topic.ROBOT_DESCRIPTION, STRING, latched=True),
     ChannelSpec(Topic.JOINT_STATES, JOINT_STATE),
     ChannelSpec(Topic.JOINT_STATES_DESIRED, JOINT_STATE),
     ChannelSpec(Topic.TF, TF_MESSAGE),
+    ChannelSpec(Topic.TF_STATIC, TF_MESSAGE, latched=True),
     ChannelSpec(Topic.BASE_TWIST, TWIST_STAMPED),
     ChannelSpec(Topic.CONTROL, CONTROL_FRAME),
     ChannelSpec(Topic.CONTACT_TRUTH, CONTACT_TRUTH, required=False),
     ChannelSpec(Topic.EVENTS, EVENT),
+    ChannelSpec(Topic.ROSOUT, LOG),
 )
 
 # One message on each of these per control frame (LogWriter.write_frame).

@@ -28,30 +28,33 @@ import numpy.typing as npt
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from ..errors import InputError, OutputError, OutputExistsError
+from ..robot.tf import TransformTree
+from ..robot.wrench import wrench_frames
 from .cdr import NS_PER_S, Encoder, encode_event, encode_string_message, layouts
 from .files import part_path
+from .msgdefs import LATCHED_QOS
 from .schema import (
     BASE_ANGULAR,
     BASE_LINEAR,
-    BASE_POSITION,
-    BASE_QUATERNION_XYZW,
     CHANNELS,
-    MESSAGE_ENCODING,
+    EVENT_LOG_LEVELS,
+    LOG_INFO,
     METADATA_NAME,
     PROFILE,
-    SCHEMA_ENCODING,
     SCHEMA_VERSION,
     URDF_ATTACHMENT,
     URDF_MEDIA_TYPE,
     LogHeader,
     Topic,
 )
+from .standard import ChannelTable, StandardMessages, arrow_geometry
 
 __all__ = ["DEFAULT_CHUNK_SIZE", "LogWriter"]
 
 DEFAULT_CHUNK_SIZE = 512 * 1024  # bytes of uncompressed chunk data; a killed run loses at most one chunk
 LIBRARY = f"fbid logio (log schema {SCHEMA_VERSION}); {LIBRARY_IDENTIFIER}"  # in every log's header: keep
 _MAX_T_NS = (2**31) * NS_PER_S  # builtin_interfaces/Time.sec is int32
+STANDARD_GRAVITY = 9.81  # m/s^2: a robot's weight, for the length of its force arrows
 
 
 class _DirectOutput:
@@ -197,28 +200,26 @@ class LogWriter:
         w.start(profile=PROFILE, library=LIBRARY)
         w.add_metadata(METADATA_NAME, h.to_metadata())
         w.add_attachment(0, 0, URDF_ATTACHMENT, URDF_MEDIA_TYPE, h.robot_spec.urdf_xml.encode())
-        schema_ids: dict[str, int] = {}
-        self._channel_ids: dict[Topic, int] = {}
+        self._channels = ChannelTable(w)
         for ch in CHANNELS:
             if ch.topic == Topic.CONTACT_TRUTH and h.n_truth_points == 0:
                 continue
-            if ch.message.name not in schema_ids:
-                schema_ids[ch.message.name] = w.register_schema(ch.message.name, SCHEMA_ENCODING, ch.message.data)
-            self._channel_ids[ch.topic] = w.register_channel(
-                str(ch.topic), MESSAGE_ENCODING, schema_ids[ch.message.name]
-            )
-        self._sequence = dict.fromkeys(self._channel_ids, 0)
+            self._channels.register(ch.topic, ch.message, {"offered_qos_profiles": LATCHED_QOS} if ch.latched else {})
+        self._add = self._channels.add
         lay = layouts(h)
-        self._enc = {topic: Encoder(lay[topic]) for topic in lay if topic in self._channel_ids}
+        self._enc = {topic: Encoder(lay[topic]) for topic in lay if topic in self._channels.ids}
+        model = h.robot_spec.model()
+        frames = wrench_frames(h.robot_spec)
+        tree = TransformTree.from_model(model, {c.name: (c.link, c.offset_m) for c in frames.values()})
+        arrows = arrow_geometry(h.robot_spec.nominal_base_height_m, model.total_mass_kg * STANDARD_GRAVITY)
+        self._std = StandardMessages(self._channels.add_new, tree, list(frames), [c.name for c in frames.values()],
+                                     arrows, log_name="fbid.sim")
+        self._last_wrench: dict[str, int] = {}
         self._described = False
         self._last_frame = self._last_truth = self._last_event = -1
         self.frames_written = 0
 
     # ------------------------------------------------------------------ writing
-    def _add(self, topic: Topic, t: int, data: bytes) -> None:
-        seq = self._sequence[topic]
-        self._sequence[topic] = seq + 1
-        self._mcap.add_message(self._channel_ids[topic], t, data, t, seq)
 
     def _begin(self, t: int, what: str) -> None:
         if self._closed:
@@ -226,6 +227,7 @@ class LogWriter:
         if not self._described:
             self._described = True
             self._add(Topic.ROBOT_DESCRIPTION, t, encode_string_message(self.header.robot_spec.urdf_xml))
+            self._std.tf_static(t)
 
     def write_frame(
         self,
@@ -240,8 +242,8 @@ class LogWriter:
         tau: npt.ArrayLike,
         contact_active: npt.ArrayLike,
     ) -> None:
-        """One control frame at simulated time ``t_ns``: /joint_states, /joint_states/desired, /tf, /base/twist,
-        /fbid/control.
+        """One control frame at simulated time ``t_ns``: /joint_states, /joint_states/desired, /tf (the base and every
+        moving joint), /base/twist, /fbid/control.
 
         ``q (nq,)`` base xyz (world, m), quaternion xyzw, joints (rad); ``v (nv,)`` base linear, angular
         (base frame), joints; ``qdd_des (nv,)``; ``q_des, v_des, tau_ff, tau_fb, tau (n,)`` (N m for
@@ -278,10 +280,7 @@ class LogWriter:
         e.views["effort"][:] = tau_ff
         self._add(Topic.JOINT_STATES_DESIRED, t, e.pack(sec, nsec))
 
-        e = self._enc[Topic.TF]
-        e.views["translation"][:] = q[BASE_POSITION]
-        e.views["rotation"][:] = q[BASE_QUATERNION_XYZW]
-        self._add(Topic.TF, t, e.pack(sec, nsec))
+        self._std.tf(t, q)
 
         e = self._enc[Topic.BASE_TWIST]
         e.views["linear"][:] = v[BASE_LINEAR]
@@ -347,6 +346,28 @@ class LogWriter:
         self._begin(t, what)
         self._last_event = t
         self._add(Topic.EVENTS, t, encode_event(t, kind, text))
+        self._std.log(t, EVENT_LOG_LEVELS.get(kind, LOG_INFO), f"{kind} {text}")
+
+    def write_wrenches(self, t_ns: int, source: str, wrench: npt.ArrayLike) -> None:
+        """The wrench on each foot at ``t_ns`` by force source ``source`` (``truth``, ``pred``, ...): ``wrench
+        (n_feet, 6)`` = force (N), moment about the frame origin (N m), both in the foot's wrench frame
+        (:func:`pipeline.robot.wrench.wrench_frames`; :class:`pipeline.robot.wrench.FootWrenches` computes them),
+        feet in the robot spec's order. Topics :func:`~.schema.wrench_topic` and :func:`~.schema.wrench_markers_topic`;
+        stamps strictly increasing per source."""
+        what = f"write_wrenches({source!r})"
+        t = _time(t_ns, what)
+        if not isinstance(source, str) or not source:
+            raise InputError(f"write_wrenches: source must be a non-empty string, got {source!r}")
+        if t <= self._last_wrench.get(source, -1):
+            raise InputError(f"{what}: t_ns={t} is not after the previous one, t_ns={self._last_wrench[source]}")
+        n_feet = len(self._std.feet)
+        w = np.asarray(wrench, dtype=np.float64)
+        if w.shape != (n_feet, 6):
+            raise InputError(f"{what}: wrench has shape {w.shape}; expected ({n_feet}, 6) (feet "
+                             f"{list(self._std.feet)})")
+        self._begin(t, what)
+        self._last_wrench[source] = t
+        self._std.wrenches(t, source, w)
 
     # ------------------------------------------------------------------ closing
     def close(self) -> None:

@@ -78,6 +78,7 @@ __all__ = [
     "NUMERIC_COLUMNS",
     "TIMELINE",
     "TORQUE_SOURCES",
+    "RecordingWriter",
     "RerunSink",
     "RrdWriter",
     "Series",
@@ -318,24 +319,24 @@ def _send_frames(
             rec.send_columns(s.entity, indexes=index, columns=rr.Scalars.columns(scalars=s.values), strict=True)
 
 
-class RrdWriter:
-    """A Rerun recording written batch by batch (memory bounded by one batch, not by the log).
+class RecordingWriter:
+    """A Rerun recording sent batch by batch (memory bounded by one batch, not by the log), to a file
+    (:class:`RrdWriter`) or a live viewer (:class:`pipeline.viz.live.LiveWriter`): the same entities, timeline and
+    layout either way.
 
-    ``add`` sends one batch of frames (the first batch also fixes the layout: which series exist);
-    ``close(events)`` sends the events, finishes the file and renames ``<path>.part`` to ``path``;
-    ``abort`` removes the ``.part``. Also a context manager (``abort`` on an exception).
+    ``add`` / ``add_series`` send one batch of frames (the first batch also fixes the layout: which series exist,
+    and opens the recording with :meth:`_open`); ``send_events`` sends events (TextLog); ``close(events)`` sends the
+    last events and finishes; ``abort`` drops what is unfinished. Also a context manager (``abort`` on an exception).
     """
 
     def __init__(
         self,
-        path: str | os.PathLike[str],
         header: LogHeader | LogContext,
         *,
         application_id: str = "fbid",
         recording_id: str | None = None,
         force_scale_m_per_N: float = DEFAULT_FORCE_SCALE_M_PER_N,
     ) -> None:
-        self.out = _output_path(path)
         header = as_context(header)
         if not isinstance(application_id, str) or not application_id:
             raise InputError(f"application_id must be a non-empty string, got {application_id!r}")
@@ -345,7 +346,6 @@ class RrdWriter:
         self.application_id = application_id
         self.recording_id = recording_id
         self.force_scale = force_scale_m_per_N
-        self.part = part_path(self.out)
         self._tmp = tempfile.TemporaryDirectory(prefix="fbid_rrd_")
         self._rec: rr.RecordingStream | None = None
         self._tree: rr.urdf.UrdfTree | None = None
@@ -358,13 +358,21 @@ class RrdWriter:
             if removed:
                 warnings.warn(f"robot {header.robot_name!r}: the URDF names {len(removed)} mesh or texture file(s) "
                               f"(first {removed[0]!r}); not read (a log cannot make fbid read files), the robot is "
-                              "drawn without them", LogDamageWarning, stacklevel=2)
+                              "drawn without them", LogDamageWarning, stacklevel=3)
             urdf_path.write_text(urdf_xml, encoding="utf-8")
             with _rerun(f"load the URDF of robot {header.robot_name!r}", ModelError):
                 self._tree = rr.urdf.UrdfTree.from_file_path(urdf_path)
         except BaseException:
             self._tmp.cleanup()
             raise
+
+    def _open(self, blueprint: rrb.Blueprint) -> rr.RecordingStream:
+        """The recording stream, connected to where it goes, with ``blueprint`` as its default layout."""
+        raise NotImplementedError
+
+    def _sent(self) -> None:
+        """After each batch (a live stream flushes it to the viewer)."""
+        return None
 
     def add(self, t_ns: Any, q: Any, table: pd.DataFrame, truth_positions: Any = None,
             truth_forces: Any = None) -> None:
@@ -397,38 +405,79 @@ class RrdWriter:
         columns = tuple(c for s in series for c in s.columns) + (("arrows",) if arrows is not None else ())
         assert self._tree is not None
         if self._rec is None:
-            blueprint = _blueprint(self._tree.name, series, arrows is not None)
-            with _rerun("create the recording"):
-                rec = rr.RecordingStream(self.application_id, recording_id=self.recording_id, send_properties=False)
-            if not rr.is_enabled(recording=rec):  # Rerun would silently drop everything and write no file
-                raise FbidError("Rerun logging is disabled in this process (environment RERUN=off?); no .rrd written")
-            self._rec = rec
-            with _rerun(f"open {str(self.part)!r}"):
-                rec.save(self.part, default_blueprint=blueprint)
-            _send_static(rec, self._tree, header, series, arrows is not None)
+            self._rec = self._open(_blueprint(self._tree.name, series, arrows is not None))
+            _send_static(self._rec, self._tree, header, series, arrows is not None)
             self._columns = columns
         elif columns != self._columns:
             raise InputError("every batch must have the same table columns (and truth arrays) as the first")
         _send_frames(self._rec, self._tree, header, times, q_arr, series, arrows)
         self._last_t = int(times[-1])
         self.frames += frames
+        self._sent()
 
-    def close(self, events: Iterable[Any] = ()) -> Path:
+    def send_events(self, events: Iterable[Any]) -> None:
+        """Events (``(t_ns, kind, detail)`` tuples or objects with those attributes) on :data:`EVENTS_ENTITY`."""
+        ev_t, ev_text, ev_level = _events(events)
+        if len(ev_t) and self._rec is not None:
+            order = np.argsort(ev_t, kind="stable")
+            with _rerun(f"send {EVENTS_ENTITY}"):
+                self._rec.send_columns(
+                    EVENTS_ENTITY,
+                    indexes=_time_index(ev_t[order]),
+                    columns=rr.TextLog.columns(text=[ev_text[i] for i in order], level=[ev_level[i] for i in order]),
+                    strict=True,
+                )
+
+    def close(self, events: Iterable[Any] = ()) -> None:
+        raise NotImplementedError
+
+    def abort(self) -> None:
+        if self._rec is not None:
+            self._rec.disconnect()
+            self._rec = None
+        self._tmp.cleanup()
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is not None:
+            self.abort()
+
+
+class RrdWriter(RecordingWriter):
+    """A Rerun recording written to a ``.rrd`` file batch by batch (see :class:`RecordingWriter`): ``close(events)``
+    sends the events, finishes the file and renames ``<path>.part`` to ``path``; ``abort`` removes the ``.part``."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        header: LogHeader | LogContext,
+        *,
+        application_id: str = "fbid",
+        recording_id: str | None = None,
+        force_scale_m_per_N: float = DEFAULT_FORCE_SCALE_M_PER_N,
+    ) -> None:
+        self.out = _output_path(path)
+        self.part = part_path(self.out)
+        super().__init__(header, application_id=application_id, recording_id=recording_id,
+                         force_scale_m_per_N=force_scale_m_per_N)
+
+    def _open(self, blueprint: rrb.Blueprint) -> rr.RecordingStream:
+        with _rerun("create the recording"):
+            rec = rr.RecordingStream(self.application_id, recording_id=self.recording_id, send_properties=False)
+        if not rr.is_enabled(recording=rec):  # Rerun would silently drop everything and write no file
+            raise FbidError("Rerun logging is disabled in this process (environment RERUN=off?); no .rrd written")
+        with _rerun(f"open {str(self.part)!r}"):
+            rec.save(self.part, default_blueprint=blueprint)
+        return rec
+
+    def close(self, events: Iterable[Any] = ()) -> Path:  # type: ignore[override]
         if self._rec is None:
             self.abort()
             raise InputError("no frames were given: nothing to write to a Rerun recording")
         try:
-            ev_t, ev_text, ev_level = _events(events)
-            if len(ev_t):
-                order = np.argsort(ev_t, kind="stable")
-                with _rerun(f"send {EVENTS_ENTITY}"):
-                    self._rec.send_columns(
-                        EVENTS_ENTITY,
-                        indexes=_time_index(ev_t[order]),
-                        columns=rr.TextLog.columns(text=[ev_text[i] for i in order],
-                                                   level=[ev_level[i] for i in order]),
-                        strict=True,
-                    )
+            self.send_events(events)
             with _rerun(f"write {str(self.part)!r}"):
                 self._rec.flush()
             self._rec.disconnect()  # closes the file sink
@@ -444,26 +493,24 @@ class RrdWriter:
         return self.out
 
     def abort(self) -> None:
-        if self._rec is not None:
-            self._rec.disconnect()
-            self._rec = None
+        super().abort()
         self.part.unlink(missing_ok=True)
-        self._tmp.cleanup()
 
     def __enter__(self) -> RrdWriter:
         return self
 
-    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
-        if exc_type is not None:
-            self.abort()
-
 
 class RerunSink:
-    """The replay's Rerun recording (a :class:`pipeline.replay.sinks.Sink`): arrays in, ``.rrd`` out."""
+    """The replay's Rerun recording (a :class:`pipeline.replay.sinks.Sink`): arrays in, a ``.rrd`` (or, given a
+    :class:`RecordingWriter`, a live stream) out."""
 
-    def __init__(self, ctx: Any, path: Path) -> None:
+    def __init__(self, ctx: Any, path: Path | None = None, writer: RecordingWriter | None = None) -> None:
         self.log: LogContext = ctx.log
-        self.writer = RrdWriter(path, self.log)
+        if writer is None:
+            if path is None:
+                raise InputError("RerunSink needs a .rrd path or a RecordingWriter")
+            writer = RrdWriter(path, self.log)
+        self.writer = writer
 
     def add(self, batch: FrameBatch, result: FrameResult) -> None:
         truth = batch.truth_position is not None and batch.truth_force is not None

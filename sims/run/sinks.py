@@ -8,6 +8,8 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from pipeline import LogWriter
+from pipeline.io.fbid_source import log_has_feedforward
+from pipeline.robot.wrench import FootWrenches
 
 from ..control.controller import ControlOutput, Reference
 
@@ -77,20 +79,32 @@ class MemorySink:
 
 
 class McapSink:
-    """Records a run to an MCAP log with :class:`pipeline.LogWriter`."""
+    """Records a run to an MCAP log with :class:`pipeline.LogWriter`, with the foot wrenches as standard messages:
+    the ground truth and, for a feedforward controller, its eq-17 prediction (each foot's wrench frame)."""
 
-    wants_predicted_forces: ClassVar[bool] = False  # the log has no eq-17 prediction (a replay recomputes it)
+    wants_predicted_forces: ClassVar[bool] = False  # a PD-only controller predicts nothing (a replay recomputes it)
 
     def __init__(self, writer: LogWriter) -> None:
         self.writer = writer
+        header = writer.header
+        self.feet = FootWrenches(header.robot_spec)
+        self.points = header.truth_point_names
+        self.predicts = log_has_feedforward(header)  # its eq-17 forces are the model's (PD only: none)
+        self._t_ns = -1
+        self._q = np.zeros(header.nq)
 
     def frame(self, t_ns, q, v, ref, out, contact_active) -> None:
         self.writer.write_frame(t_ns, q, v, out.qdd_des, out.reference.q_des, out.reference.v_des, out.tau_ff,
                                 out.tau_fb, out.tau,
                                 contact_active)
+        self._t_ns, self._q = t_ns, q
+        if self.predicts:
+            self.writer.write_wrenches(t_ns, "pred", self.feet.from_contacts(q, out.contacts, out.contact_forces))
 
     def truth(self, t_ns, force, position, in_contact) -> None:
         self.writer.write_truth(t_ns, force, position, in_contact)
+        if t_ns == self._t_ns:  # the truth of this control frame: its wrench frames at the frame's q
+            self.writer.write_wrenches(t_ns, "truth", self.feet.from_points(self._q, self.points, force, position))
 
     def event(self, t_ns, kind, detail) -> None:
         self.writer.write_event(t_ns, kind, detail)
