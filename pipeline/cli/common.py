@@ -16,7 +16,7 @@ import warnings
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from ..errors import FbidError, InputError, LogDamageWarning
+from ..errors import FbidError, InputError, LogDamageWarning, ViewerWarning
 from ..replay.config import ReplayConfig
 
 __all__ = [
@@ -39,13 +39,15 @@ EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a C tool killed by the closed pipe
 
 @contextlib.contextmanager
 def warning_lines(prog: str) -> Iterator[None]:
-    """Print every :class:`LogDamageWarning` as one line ``<prog>: warning: <message>`` on stderr."""
+    """Print every :class:`LogDamageWarning` and :class:`ViewerWarning` as one line ``<prog>: warning: <message>`` on
+    stderr."""
     with warnings.catch_warnings():
         warnings.simplefilter("always", LogDamageWarning)
+        warnings.simplefilter("always", ViewerWarning)
         shown: Callable[..., None] = warnings.showwarning
 
         def show(message: Warning | str, category: type[Warning], *args: Any, **kwargs: Any) -> None:
-            if issubclass(category, LogDamageWarning):
+            if issubclass(category, LogDamageWarning | ViewerWarning):
                 print(f"{prog}: warning: {message}", file=sys.stderr)
             else:
                 shown(message, category, *args, **kwargs)

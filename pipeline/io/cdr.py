@@ -194,7 +194,7 @@ class Encoder:
         self.views: dict[str, np.ndarray] = {
             name: rec[name][0] for name in (layout.dtype.names or ()) if name not in ("sec", "nanosec")
         }
-        self._stamp_offset = layout.stamp_offset
+        self._stamp_offset = layout.stamp_offsets[0] if layout.stamp_offsets else None  # (an empty TFMessage: none)
         self.f64 = np.frombuffer(self.buf, dtype="<f8", offset=4, count=(len(self.buf) - 4) // 8)  # see f64_slots
         stamps = np.asarray(layout.stamp_offsets, dtype=np.intp) // 4
         self._u32 = np.frombuffer(self.buf, dtype="<u4", count=len(self.buf) // 4) if len(stamps) > 1 else None
@@ -203,7 +203,8 @@ class Encoder:
     def pack(self, sec: int, nanosec: int) -> bytes:
         """The message with every stamp set to ``(sec, nanosec)``, as bytes (the buffer stays for the next one)."""
         if self._u32 is None:
-            _STAMP.pack_into(self.buf, self._stamp_offset, sec, nanosec)
+            if self._stamp_offset is not None:
+                _STAMP.pack_into(self.buf, self._stamp_offset, sec, nanosec)
         else:
             self._u32[self._sec_index] = sec  # sec >= 0 (the writer's t_ns >= 0): the same bytes as int32
             self._u32[self._nanosec_index] = nanosec

@@ -189,11 +189,14 @@ class StandardMessages:
         self._wrenches: dict[str, _Wrenches] = {}
         self._static_written = False
 
-    def tf(self, t_ns: int, q: np.ndarray) -> None:
-        """``/tf`` at ``q (nq,)``."""
-        self.tree.moving(q, self._tf_out)
+    def tf(self, t_ns: int, q: np.ndarray, transforms: np.ndarray | None = None) -> None:
+        """``/tf`` at ``q (nq,)``; ``transforms``: ``(1 + k, 7)`` [translation, quaternion] rows of
+        :meth:`TransformTree.moving` already computed for it (a batch of frames at once)."""
+        if transforms is None:
+            self.tree.moving(q, self._tf_out)
+            transforms = self._tf_values
         e = self._tf
-        e.f64[self._tf_slots] = self._tf_values.reshape(-1)
+        e.f64[self._tf_slots] = transforms.reshape(-1)
         self._add(Topic.TF, TF_MESSAGE, t_ns, e.pack(*divmod(t_ns, NS_PER_S)), {})
 
     def tf_static(self, t_ns: int) -> None:

@@ -208,10 +208,9 @@ class LogWriter:
         self._add = self._channels.add
         lay = layouts(h)
         self._enc = {topic: Encoder(lay[topic]) for topic in lay if topic in self._channels.ids}
-        model = h.robot_spec.model()
         frames = wrench_frames(h.robot_spec)
-        tree = TransformTree.from_model(model, {c.name: (c.link, c.offset_m) for c in frames.values()})
-        arrows = arrow_geometry(h.robot_spec.nominal_base_height_m, model.total_mass_kg * STANDARD_GRAVITY)
+        tree = TransformTree.from_urdf(h.robot_spec.urdf_xml, {c.name: (c.link, c.offset_m) for c in frames.values()})
+        arrows = arrow_geometry(h.robot_spec.nominal_base_height_m, tree.mass_kg * STANDARD_GRAVITY)
         self._std = StandardMessages(self._channels.add_new, tree, list(frames), [c.name for c in frames.values()],
                                      arrows, log_name="fbid.sim")
         self._last_wrench: dict[str, int] = {}

@@ -11,7 +11,7 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import pandas as pd
 
@@ -28,6 +28,9 @@ from .result import FrameResult, JumpEvent
 from .sinks import OUTPUTS, Sink
 from .steps import replay_batch
 from .summary import ReplayEnd, SummaryAccumulator
+
+if TYPE_CHECKING:
+    from ..viz.live import LiveViewer
 
 __all__ = ["ReplayedBatch", "default_outputs", "replay", "replay_frames", "run_replay"]
 
@@ -138,7 +141,7 @@ def _check_output(path: str | os.PathLike[str] | None, log: Path, kind: str) -> 
     suffix, what = OUTPUTS[kind].suffix, OUTPUTS[kind].what
     if path.resolve() == log.resolve() or (path.exists() and log.exists() and os.path.samefile(path, log)):
         raise InputError(f"{path}: the {what} output would overwrite the input log")
-    if path.suffix == ".mcap":
+    if path.suffix == ".mcap" and suffix != ".mcap":
         raise InputError(f"{path}: refusing to write the {what} to a .mcap file name")
     if path.suffix != suffix:
         raise InputError(f"{path}: the {what} file name must end in {suffix}")
@@ -156,15 +159,18 @@ def run_replay(
     rrd: str | Path | None = None,
     spawn: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
+    mcap: str | Path | None = None,
+    live: LiveViewer | None = None,
 ) -> dict[str, Any]:
     """Replay the fbid log ``log`` and write the requested outputs; returns the summary dict.
 
     Outputs are written to ``<name>.part`` files and renamed only when complete, so a failure never
-    leaves a half-written output (nor touches an earlier complete one).
+    leaves a half-written output (nor touches an earlier complete one). ``mcap``: the results as standard
+    messages (:mod:`.mcap_sink`); ``live``: a :class:`pipeline.viz.live.LiveViewer` to stream each batch to.
     """
     log = Path(log)
-    given = {"table": table, "summary": summary, "rrd": rrd}
-    paths = {kind: _check_output(given[kind], log, kind) for kind in ("table", "summary", "rrd")}
+    given = {"table": table, "summary": summary, "rrd": rrd, "mcap": mcap}
+    paths = {kind: _check_output(given[kind], log, kind) for kind in OUTPUTS}
 
     def sinks(ctx: ReplayContext) -> list[Sink]:
         out: list[Sink] = []
@@ -175,6 +181,11 @@ def run_replay(
                     if kind == "rrd":
                         path.parent.mkdir(parents=True, exist_ok=True)
                     out.append(output.factory(ctx, path))
+        if live is not None:
+            from ..viz.live import LiveWriter
+            from ..viz.rerun import RerunSink
+
+            out.append(RerunSink(ctx, writer=LiveWriter(live, ctx.log)))
         return out
 
     with FbidLogSource(log) as source:

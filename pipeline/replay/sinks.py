@@ -4,7 +4,8 @@
 A sink is built for one replay (``factory(ctx, path)``), gets every batch (``add``) and, once the last frame is
 replayed, the end of the replay and the summary (``close``); ``abort`` on any error before that. Outputs are
 written as ``<name>.part`` and renamed when complete (:mod:`pipeline.io.files`). The outputs of ``fbid
-replay`` are the registered :data:`OUTPUTS`; adding one (MCAP, live Rerun) is a new sink and one entry.
+replay`` are the registered :data:`OUTPUTS` (a live Rerun stream is a sink too, :mod:`pipeline.viz.live`); adding
+one is a new sink and one entry.
 """
 
 from __future__ import annotations
@@ -95,6 +96,12 @@ def _rerun_sink(ctx: ReplayContext, path: Path) -> Sink:
     return RerunSink(ctx, path)
 
 
+def _mcap_sink(ctx: ReplayContext, path: Path) -> Sink:
+    from .mcap_sink import McapResultsSink
+
+    return McapResultsSink(ctx, path)
+
+
 @dataclass(frozen=True)
 class Output:
     """An output kind of ``fbid replay``: file suffix, what it is (for messages), the sink that writes it."""
@@ -107,6 +114,7 @@ class Output:
 #: In the order the outputs are checked (and their sinks built and closed: the recording first, the summary last).
 OUTPUTS: dict[str, Output] = {
     "rrd": Output(".rrd", "Rerun recording", _rerun_sink),
+    "mcap": Output(".mcap", "results MCAP", _mcap_sink),
     "table": Output(".parquet", "table", ParquetTableSink),
     "summary": Output(".json", "summary", SummaryJsonSink),
 }

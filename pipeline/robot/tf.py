@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError, ModelError
-from .model import RobotModel
+from .model import RobotModel, _parser_messages
 
 __all__ = ["StaticTransform", "TransformTree", "quat_multiply", "quat_rotate"]
 
@@ -80,6 +80,7 @@ class TransformTree:
         self.joint_names = tuple(joint_names)
         self.static = tuple(static)
         self.nq = nq
+        self.mass_kg = 0.0  # the robot's mass (URDF inertias): the length scale of its force arrows
         self._index = q_index  # (k,) column of q
         contiguous = len(q_index) and np.array_equal(q_index, np.arange(q_index[0], q_index[0] + len(q_index)))
         self._slice = slice(int(q_index[0]), int(q_index[0]) + len(q_index)) if contiguous else None
@@ -101,13 +102,29 @@ class TransformTree:
         return self.children[0]
 
     @classmethod
-    def from_model(cls, model: RobotModel, extra_frames: Mapping[str, tuple[str, Sequence[float]]] = {},
+    def from_urdf(cls, urdf_xml: str, extra_frames: Mapping[str, tuple[str, Sequence[float]]] = {},
+                  world_frame: str = WORLD_FRAME) -> TransformTree:
+        """The tree of a URDF (kinematics only: a log writer needs no inertias); see :meth:`from_model`."""
+        with _parser_messages() as messages:
+            try:
+                pm = pin.buildModelFromXML(urdf_xml, pin.JointModelFreeFlyer())
+            except (RuntimeError, ValueError) as err:
+                first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+                raise ModelError(f"URDF could not be parsed: {first}") from err
+        errors = [m.removeprefix("Error:").strip() for m in messages if m.startswith("Error:")]
+        if errors:
+            raise ModelError(f"URDF could not be parsed: {errors[0]}")
+        return cls.from_model(pm, extra_frames, world_frame)
+
+    @classmethod
+    def from_model(cls, model: RobotModel | pin.Model, extra_frames: Mapping[str, tuple[str, Sequence[float]]] = {},
                    world_frame: str = WORLD_FRAME) -> TransformTree:
-        """The tree of ``model``'s URDF; ``extra_frames`` ``{frame: (link, offset_m)}`` become static children of
-        their links (axes of the link)."""
-        pm: pin.Model = model.model
+        """The tree of ``model``'s URDF (a :class:`RobotModel` or its Pinocchio model); ``extra_frames``
+        ``{frame: (link, offset_m)}`` become static children of their links (axes of the link)."""
+        pm: pin.Model = model.model if isinstance(model, RobotModel) else model
         data = pm.createData()
         pin.forwardKinematics(pm, data, pin.neutral(pm))  # fills each joint's motion subspace S
+        self_mass = float(sum(pm.inertias[i].mass for i in range(1, pm.njoints)))
         frames = pm.frames
         base = next(f for f in frames if f.type == pin.FrameType.BODY and f.parentJoint == 1
                     and frames[f.parentFrame].type == pin.FrameType.JOINT)
@@ -153,8 +170,10 @@ class TransformTree:
         def arr(rows: list[np.ndarray], width: int) -> np.ndarray:
             return np.array(rows, dtype=float).reshape(-1, width)
 
-        return cls(parents, children, joints, np.array(index, dtype=int), arr(axes, 3), np.array(revolute, bool),
+        tree = cls(parents, children, joints, np.array(index, dtype=int), arr(axes, 3), np.array(revolute, bool),
                    arr(a_t, 3), arr(a_q, 4), arr(b_t, 3), arr(b_q, 4), static, pm.nq)
+        tree.mass_kg = self_mass
+        return tree
 
     def moving(self, q: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
                ) -> tuple[np.ndarray, np.ndarray]:

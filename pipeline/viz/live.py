@@ -20,7 +20,6 @@ naming the address (one line from the CLI); the replay's other outputs are writt
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import socket
 import subprocess
 import time
@@ -73,9 +72,10 @@ def _port(name: str, value: int) -> int:
 
 def bundled_viewer() -> str:
     """The Rerun viewer binary of the installed rerun-sdk (``rerun_cli/rerun``), whatever the PATH."""
-    spec = importlib.util.find_spec("rerun_cli")
-    path = Path(spec.origin).parent / "rerun" if spec is not None and spec.origin else None
-    if path is None or not path.is_file():
+    import rerun_cli  # the package of the binary (rerun-sdk's dependency)
+
+    path = Path(rerun_cli.__file__).parent / "rerun"
+    if not path.is_file():
         raise FbidError("the Rerun viewer of rerun-sdk is not installed (no rerun_cli/rerun); pip install rerun-sdk")
     return str(path)
 
@@ -125,9 +125,9 @@ def _errors(what: str) -> Iterator[None]:
         raise FbidError(f"could not {what}: {err}") from err
 
 
-def _spawn(targets: LiveTargets) -> str:
-    """Start the viewer on ``grpc_port`` (unless one listens there already); its URL. Its own output is discarded
-    (a viewer without a display exits at once: the check that follows says so in one line)."""
+def _spawn(targets: LiveTargets) -> str | None:
+    """Start the viewer on ``grpc_port`` (unless one listens there already); its URL, or None if it exited (a
+    :class:`ViewerWarning` says so: a viewer without a display exits at once). Its own output is discarded."""
     url = f"rerun+http://127.0.0.1:{targets.grpc_port}/proxy"
     if _reachable("127.0.0.1", targets.grpc_port, CONNECT_TIMEOUT_S) is None:
         return url  # a viewer is there: stream into it
@@ -144,9 +144,10 @@ def _spawn(targets: LiveTargets) -> str:
             return url
         code = proc.poll()
         if code is not None:
-            warnings.warn(f"the Rerun viewer exited at once (code {code}; no display? --serve-web serves a web viewer "
-                          "instead)", ViewerWarning, stacklevel=3)
-            return url
+            warnings.warn(f"the Rerun viewer {viewer!r} exited at once (code {code}; no display? --serve-web serves a "
+                          "web viewer instead); not streaming to it, the other outputs are written", ViewerWarning,
+                          stacklevel=3)
+            return None
         time.sleep(0.05)
     return url
 
@@ -190,8 +191,9 @@ class LiveViewer:
             sinks.append(server)
             urls.append(f"rerun+http://127.0.0.1:{targets.grpc_port}/proxy")
         clients = [] if targets.connect is None else [targets.connect]
-        if targets.spawn:
-            clients.insert(0, _spawn(targets))
+        spawned = _spawn(targets) if targets.spawn else None
+        if spawned is not None:
+            clients.insert(0, spawned)
         for url in clients:
             why = _reachable(*_check_url(url), CONNECT_TIMEOUT_S)
             if why is not None:

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import textwrap
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,9 @@ from pipeline.errors import (
 )
 from pipeline.io import LogWriter, open_log
 from pipeline.io.schema import CHANNELS, LogHeader, MetaKey, Topic
+from pipeline.io.standard import ARROW_COLORS, arrow_geometry
+from pipeline.robot.tf import TransformTree
+from pipeline.robot.wrench import wrench_frames
 
 DT_NS = 2_000_000  # 500 Hz control
 T0_NS = 1_999_000_000  # a first stamp whose sec and nanosec are both non-zero
@@ -100,6 +104,7 @@ def make_run(h: LogHeader, n_frames: int, seed: int = 0) -> dict[str, np.ndarray
         "force": r(n_frames, p, 3),
         "position": r(n_frames, p, 3),
         "in_contact": rng.random((n_frames, p)) < 0.5,
+        "wrench": r(n_frames, len(h.robot_spec.feet), 6),
     }
 
 
@@ -119,6 +124,7 @@ def write_frames(w: LogWriter, h: LogHeader, run: dict[str, np.ndarray]) -> None
         w.write_frame(t, *(run[f][k] for f in FRAME_FIELDS))
         if h.n_truth_points:
             w.write_truth(t, run["force"][k], run["position"][k], run["in_contact"][k])
+            w.write_wrenches(t, "truth", run["wrench"][k])
         for kind, detail in events.get(k, []):
             w.write_event(t, kind, detail)
 
@@ -137,30 +143,64 @@ def stamp(t: int) -> dict[str, int]:
     return {"sec": t // 10**9, "nanosec": t % 10**9}
 
 
+def tree_of(h: LogHeader) -> TransformTree:
+    frames = wrench_frames(h.robot_spec)
+    return TransformTree.from_urdf(h.robot_spec.urdf_xml, {c.name: (c.link, c.offset_m) for c in frames.values()})
+
+
+def transforms(t: int, pairs: list[tuple[str, str]], values: np.ndarray) -> dict[str, Any]:
+    """A TFMessage dict of ``(parent, child)`` pairs with ``values (k, 7)`` [translation, quaternion x y z w]."""
+    return {"transforms": [
+        {"header": {"stamp": stamp(t), "frame_id": parent}, "child_frame_id": child,
+         "transform": {"translation": dict(zip("xyz", row[:3], strict=True)),
+                       "rotation": dict(zip("xyzw", row[3:], strict=True))}}
+        for (parent, child), row in zip(pairs, values.tolist(), strict=True)]}
+
+
+def marker_array(t: int, h: LogHeader, source: str, ends: np.ndarray, scale: float, shaft: float) -> dict[str, Any]:
+    """The MarkerArray dict of one force source's arrows (ends (n_feet, 3) in each foot's frame)."""
+    frames = [c.name for c in wrench_frames(h.robot_spec).values()]
+    r, g, b, a = ARROW_COLORS[source]
+    xyz = ("x", "y", "z")
+    empty_header = {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""}
+    return {"markers": [
+        {"header": {"stamp": stamp(t), "frame_id": frame}, "ns": source, "id": i, "type": 0, "action": 0,
+         "pose": {"position": dict.fromkeys(xyz, 0.0), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+         "scale": dict(zip(xyz, (shaft, 2 * shaft, 3 * shaft), strict=True)),
+         "color": {"r": r, "g": g, "b": b, "a": a}, "lifetime": {"sec": 0, "nanosec": 0}, "frame_locked": False,
+         "points": [dict.fromkeys(xyz, 0.0), dict(zip(xyz, (scale * ends[i]).tolist(), strict=True))],
+         "colors": [], "texture_resource": "", "texture": {"header": empty_header, "format": "", "data": b""},
+         "uv_coordinates": [], "text": "", "mesh_resource": "", "mesh_file": {"filename": "", "data": b""},
+         "mesh_use_embedded_materials": False}
+        for i, frame in enumerate(frames)]}
+
+
 def expected_messages(h: LogHeader, run: dict[str, np.ndarray], k: int) -> dict[str, dict[str, Any]]:
     """The ROS message of each per-frame topic for frame ``k``, as plain dicts (mcap_ros2's input)."""
     t = int(run["t_ns"][k])
     q, v = run["q"][k].tolist(), run["v"][k].tolist()
+    tree = tree_of(h)
+    moving = np.concatenate(tree.moving(run["q"][k]), axis=1)
+    frames = wrench_frames(h.robot_spec)
+    scale, shaft = arrow_geometry(h.robot_spec.nominal_base_height_m, tree.mass_kg * writer.STANDARD_GRAVITY)
 
     def js(pos: list[float], vel: list[float], eff: list[float]) -> dict[str, Any]:
         header = {"stamp": stamp(t), "frame_id": ""}
         return {"header": header, "name": list(h.joint_names), "position": pos, "velocity": vel, "effort": eff}
 
+    wrenches: dict[str, dict[str, Any]] = {
+        schema.wrench_topic("truth", foot): {
+            "header": {"stamp": stamp(t), "frame_id": c.name},
+            "wrench": {"force": dict(zip("xyz", w[:3], strict=True)), "torque": dict(zip("xyz", w[3:], strict=True))},
+        }
+        for (foot, c), w in zip(frames.items(), run["wrench"][k].tolist(), strict=True)
+    }
+    wrenches[schema.wrench_markers_topic("truth")] = marker_array(t, h, "truth", run["wrench"][k][:, :3], scale, shaft)
     return {
         Topic.JOINT_STATES: js(q[7:], v[6:], run["tau"][k].tolist()),
         Topic.JOINT_STATES_DESIRED: js(run["q_des"][k].tolist(), run["v_des"][k].tolist(), run["tau_ff"][k].tolist()),
-        Topic.TF: {
-            "transforms": [
-                {
-                    "header": {"stamp": stamp(t), "frame_id": "world"},
-                    "child_frame_id": h.base_link,
-                    "transform": {
-                        "translation": dict(zip("xyz", q[0:3], strict=True)),
-                        "rotation": dict(zip("xyzw", q[3:7], strict=True)),
-                    },
-                }
-            ]
-        },
+        Topic.TF: transforms(t, list(zip(tree.parents, tree.children, strict=True)), moving),
+        **wrenches,
         Topic.BASE_TWIST: {
             "header": {"stamp": stamp(t), "frame_id": h.base_link},
             "twist": {
@@ -201,12 +241,14 @@ def log(tmp_path_factory: pytest.TempPathFactory, header: LogHeader, run: dict[s
 # Encoding: our CDR bytes against mcap_ros2's serializer and decoder
 # ---------------------------------------------------------------------------------------------
 def test_cdr_bytes_equal_mcap_ros2_serializer(log: Path, header: LogHeader, run: dict[str, np.ndarray]) -> None:
-    """Every message the writer produced (all 7 types, random values) is byte-identical to what mcap_ros2's
-    generic serializer makes from the same values and the schema text embedded in the file."""
+    """Every message the writer produced (all 11 types, random values) is byte-identical to what mcap_ros2's
+    generic serializer makes from the same values and the schema text embedded in the file (the TF values from
+    TransformTree: their kinematics is checked against Pinocchio in tests/pipeline/robot/test_tf.py)."""
     encoders: dict[str, Any] = {}
     frame = {int(t): k for k, t in enumerate(run["t_ns"])}
     events = iter(EVENTS)
     seen = set()
+    log_events = iter(EVENTS)
     for topic, name, text, t, data in raw_messages(log):
         enc = encoders.setdefault(name, serialize_dynamic(name, text)[name])
         k = frame[t]
@@ -216,11 +258,20 @@ def test_cdr_bytes_equal_mcap_ros2_serializer(log: Path, header: LogHeader, run:
             kk, kind, detail = next(events)
             assert kk == k
             msg = {"stamp": stamp(t), "kind": kind, "detail": json.dumps(detail)}
+        elif topic == Topic.ROSOUT:
+            kk, kind, detail = next(log_events)
+            msg = {"stamp": stamp(t), "level": schema.EVENT_LOG_LEVELS.get(kind, schema.LOG_INFO), "name": "fbid.sim",
+                   "msg": f"{kind} {json.dumps(detail)}", "file": "", "function": "", "line": 0}
+        elif topic == Topic.TF_STATIC:
+            static = tree_of(header).static
+            msg = transforms(t, [(x.parent, x.child) for x in static],
+                             np.array([[*x.translation, *x.rotation] for x in static]))
         else:
             msg = expected_messages(header, run, k)[topic]
         assert data == enc(msg), f"{topic} frame {k}"
         seen.add(topic)
-    assert seen == {c.topic for c in CHANNELS}
+    wrench_topics = {schema.wrench_topic("truth", f) for f in header.robot_spec.feet}
+    assert seen == {c.topic for c in CHANNELS} | wrench_topics | {schema.wrench_markers_topic("truth")}
 
 
 SIZES = [(0, 0, 0, 0, ""), (1, 0, 2, 1, "a"), (3, 1, 0, 0, "abc"), (0, 2, 1, 3, "abcd"), (5, 3, 3, 2, "ab")]
@@ -277,60 +328,100 @@ def test_layout_alignment_matches_mcap_ros2(n_flags: int, n_a: int, n_b: int, n_
     np.testing.assert_array_equal(dec["sec"], [12, 12])
 
 
-def test_mcap_ros2_decoder_reads_every_channel(log: Path, header: LogHeader, run: dict[str, np.ndarray]) -> None:
-    """mcap_ros2's decoder (an independent reader of the embedded schemas) decodes every channel to the values
-    written."""
+def decoded(log: Path, run: dict[str, np.ndarray]) -> Iterator[tuple[Any, str, int, Any]]:
+    """(channel, topic, frame index, decoded message) of every message, by mcap_ros2's decoder; each message's
+    log_time = publish_time = a frame's stamp."""
     frame = {int(t): k for k, t in enumerate(run["t_ns"])}
+    with open(log, "rb") as f:
+        for _, channel, message, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            k = frame[message.log_time]
+            assert message.publish_time == int(run["t_ns"][k])
+            yield channel, channel.topic, k, m
+
+
+def test_mcap_ros2_decoder_reads_every_channel(log: Path, header: LogHeader, run: dict[str, np.ndarray]) -> None:
+    """mcap_ros2's decoder (an independent reader of the embedded schemas) decodes every channel of the log's own
+    messages to the values written (the standard ones: the next test)."""
     counts: dict[str, int] = {}
     events = []
-    with open(log, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _, channel, message, m in reader.iter_decoded_messages():
-            topic = channel.topic
-            counts[topic] = counts.get(topic, 0) + 1
-            k = frame[message.log_time]
-            t = int(run["t_ns"][k])
-            assert message.publish_time == t
-            if topic == Topic.ROBOT_DESCRIPTION:
-                assert m.data == header.robot_spec.urdf_xml
-                continue
-            if topic == Topic.EVENTS:
-                events.append((m.stamp.sec * 10**9 + m.stamp.nanosec, m.kind, json.loads(m.detail)))
-                continue
-            exp = expected_messages(header, run, k)[topic]
-            if topic in (Topic.JOINT_STATES, Topic.JOINT_STATES_DESIRED):
-                assert (m.header.stamp.sec, m.header.stamp.nanosec) == (t // 10**9, t % 10**9)
-                assert m.name == list(header.joint_names)
-                assert (m.position, m.velocity, m.effort) == (exp["position"], exp["velocity"], exp["effort"])
-            elif topic == Topic.TF:
-                (tr,) = m.transforms
-                assert (tr.header.frame_id, tr.child_frame_id) == ("world", header.base_link)
-                xyz = [tr.transform.translation.x, tr.transform.translation.y, tr.transform.translation.z]
-                r = tr.transform.rotation
-                assert [*xyz, r.x, r.y, r.z, r.w] == run["q"][k][:7].tolist()
-            elif topic == Topic.BASE_TWIST:
-                assert m.header.frame_id == header.base_link
-                lin, ang = m.twist.linear, m.twist.angular
-                assert [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z] == run["v"][k][:6].tolist()
-            elif topic == Topic.CONTROL:
-                for f in FRAME_FIELDS[:-1]:
-                    assert getattr(m, f) == exp[f], f
-                assert bytes(m.contact_active) == exp["contact_active"]
-                assert (m.stamp.sec, m.stamp.nanosec) == (t // 10**9, t % 10**9)
-            elif topic == Topic.CONTACT_TRUTH:
-                assert (m.force, m.position, bytes(m.in_contact)) == (exp["force"], exp["position"], exp["in_contact"])
+    for _, topic, k, m in decoded(log, run):
+        counts[topic] = counts.get(topic, 0) + 1
+        t = int(run["t_ns"][k])
+        if topic == Topic.ROBOT_DESCRIPTION:
+            assert m.data == header.robot_spec.urdf_xml
+            continue
+        if topic == Topic.EVENTS:
+            events.append((m.stamp.sec * 10**9 + m.stamp.nanosec, m.kind, json.loads(m.detail)))
+            continue
+        exp = expected_messages(header, run, k).get(topic)
+        if topic in (Topic.JOINT_STATES, Topic.JOINT_STATES_DESIRED):
+            assert (m.header.stamp.sec, m.header.stamp.nanosec) == (t // 10**9, t % 10**9)
+            assert m.name == list(header.joint_names)
+            assert (m.position, m.velocity, m.effort) == (exp["position"], exp["velocity"], exp["effort"])
+        elif topic == Topic.BASE_TWIST:
+            assert m.header.frame_id == header.base_link
+            lin, ang = m.twist.linear, m.twist.angular
+            assert [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z] == run["v"][k][:6].tolist()
+        elif topic == Topic.CONTROL:
+            for f in FRAME_FIELDS[:-1]:
+                assert getattr(m, f) == exp[f], f
+            assert bytes(m.contact_active) == exp["contact_active"]
+            assert (m.stamp.sec, m.stamp.nanosec) == (t // 10**9, t % 10**9)
+        elif topic == Topic.CONTACT_TRUTH:
+            assert (m.force, m.position, bytes(m.in_contact)) == (exp["force"], exp["position"], exp["in_contact"])
     assert events == [(int(run["t_ns"][k]), kind, d) for k, kind, d in EVENTS]
     n = len(run["t_ns"])
-    assert counts == {
-        Topic.ROBOT_DESCRIPTION: 1,
-        Topic.JOINT_STATES: n,
-        Topic.JOINT_STATES_DESIRED: n,
-        Topic.TF: n,
-        Topic.BASE_TWIST: n,
-        Topic.CONTROL: n,
-        Topic.CONTACT_TRUTH: n,
-        Topic.EVENTS: len(EVENTS),
-    }
+    own = {Topic.ROBOT_DESCRIPTION: 1, Topic.JOINT_STATES: n, Topic.JOINT_STATES_DESIRED: n, Topic.BASE_TWIST: n,
+           Topic.CONTROL: n, Topic.CONTACT_TRUTH: n, Topic.EVENTS: len(EVENTS)}
+    assert {t: c for t, c in counts.items() if t in own} == own
+
+
+def test_mcap_ros2_decoder_reads_the_standard_topics(log: Path, header: LogHeader, run: dict[str, np.ndarray]) -> None:
+    """The standard topics decode with mcap_ros2: /tf (the base from q, then each moving joint parent -> child, every
+    transform at the frame's stamp), /tf_static once (latched QoS metadata), one Log line per event (its level,
+    text and stamp), a WrenchStamped per foot and frame in the foot's wrench frame and the MarkerArray of arrows
+    (scale in the channel metadata); counts equal the control frames."""
+    counts: dict[str, int] = {}
+    logs = []
+    tree = tree_of(header)
+    frames = wrench_frames(header.robot_spec)
+    feet = list(header.robot_spec.feet)
+    for channel, topic, k, m in decoded(log, run):
+        counts[topic] = counts.get(topic, 0) + 1
+        t = int(run["t_ns"][k])
+        if topic in (Topic.TF, Topic.TF_STATIC):
+            pairs = [(tr.header.frame_id, tr.child_frame_id) for tr in m.transforms]
+            got = [[tr.transform.translation.x, tr.transform.translation.y, tr.transform.translation.z,
+                    tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z,
+                    tr.transform.rotation.w] for tr in m.transforms]
+            assert {tr.header.stamp.sec * 10**9 + tr.header.stamp.nanosec for tr in m.transforms} <= {t}
+            if topic == Topic.TF:
+                assert pairs == list(zip(tree.parents, tree.children, strict=True))
+                assert pairs[0] == ("world", header.base_link) and got[0] == run["q"][k][:7].tolist()
+                assert got == np.concatenate(tree.moving(run["q"][k]), axis=1).tolist()
+            else:
+                assert pairs == [(x.parent, x.child) for x in tree.static]
+                assert channel.metadata["offered_qos_profiles"] == schema.LATCHED_QOS
+        elif topic == Topic.ROSOUT:
+            logs.append((m.stamp.sec * 10**9 + m.stamp.nanosec, m.level, m.name, m.msg))
+        elif topic.startswith("/fbid/wrench/truth/"):
+            foot = topic.rsplit("/", 1)[1]
+            assert m.header.frame_id == frames[foot].name
+            w = m.wrench
+            assert [w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z] == (
+                run["wrench"][k][feet.index(foot)].tolist())
+        elif topic == schema.wrench_markers_topic("truth"):
+            scale = float(channel.metadata["arrow_scale_m_per_N"])
+            assert [[mk.points[1].x, mk.points[1].y, mk.points[1].z] for mk in m.markers] == (
+                scale * run["wrench"][k][:, :3]).tolist()
+            assert [mk.header.frame_id for mk in m.markers] == [c.name for c in frames.values()]
+    assert logs == [(int(run["t_ns"][k]), schema.EVENT_LOG_LEVELS.get(kind, schema.LOG_INFO), "fbid.sim",
+                     f"{kind} {json.dumps(d)}") for k, kind, d in EVENTS]
+    n = len(run["t_ns"])
+    standard = {Topic.TF: n, Topic.TF_STATIC: 1, Topic.ROSOUT: len(EVENTS), schema.wrench_markers_topic("truth"): n,
+                **{schema.wrench_topic("truth", foot): n for foot in feet}}
+    assert {t: c for t, c in counts.items() if t in standard} == standard
+    assert set(counts) == set(standard) | {c.topic for c in CHANNELS}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -354,7 +445,9 @@ def test_reader_round_trip_is_exact(log: Path, header: LogHeader, run: dict[str,
         assert r.urdf == header.robot_spec.urdf_xml
         assert r.duration_ns == DT_NS * (n - 1)
         info = r.channels()
-        assert list(info) == [c.topic for c in CHANNELS]
+        assert list(info)[: len(CHANNELS)] == [c.topic for c in CHANNELS]  # then the wrench topics, as written
+        assert set(list(info)[len(CHANNELS):]) == {schema.wrench_topic("truth", f) for f in header.robot_spec.feet} | {
+            schema.wrench_markers_topic("truth")}
         assert {t: c.message_count for t, c in info.items()}[Topic.CONTROL] == n
         assert info[Topic.CONTROL].schema_name == "fbid_msgs/msg/ControlFrame"
         assert_control_equal(r.read_control(), run)
@@ -369,7 +462,10 @@ def test_reader_round_trip_is_exact(log: Path, header: LogHeader, run: dict[str,
     with open(log, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and len(summary.chunk_indexes) > 10  # the small chunk size made many chunks
-    assert max(c.uncompressed_size for c in summary.chunk_indexes) < SMALL_CHUNK + 4096
+    # a chunk closes after the record that crosses the size: at most one message (the URDF, 16 KB) and the schema
+    # and channel records before it over
+    bound = SMALL_CHUNK + len(header.robot_spec.urdf_xml) + 8192
+    assert max(c.uncompressed_size for c in summary.chunk_indexes) < bound
 
 
 def test_metadata_and_attachment_precede_every_chunk(log: Path, header: LogHeader) -> None:

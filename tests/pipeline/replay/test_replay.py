@@ -129,7 +129,10 @@ def test_cli_inspect(logs, capsys):
         (["replay", "{log}", "--weights", "l_knee_flex=-1"], "must be a positive number"),
         (["replay", "{log}", "--weights", "l_knee_flex"], "JOINT=W"),
         (["replay", "{log}", "--model-mass-scale", "0"], "positive number"),
-        (["replay", "{log}", "--spawn"], "--spawn needs --rrd"),
+        (["replay", "{log}", "--connect", "http://127.0.0.1:9876"], "a Rerun viewer URL is rerun+http://HOST:PORT/proxy"),
+        (["replay", "{log}", "--spawn", "--serve-web"], "--spawn and --serve-web both host"),
+        (["replay", "{log}", "--mcap", "{tmp}/out.parquet"], "the results MCAP file name must end in .mcap"),
+        (["replay", "{log}", "--mcap", "{log}"], "the results MCAP output would overwrite the input log"),
         (["inspect", "{tmp}/missing.mcap"], "cannot open the log"),
     ],
 )

@@ -113,6 +113,14 @@ def _t_ns(df: pd.DataFrame) -> np.ndarray:
     return df[TIMELINE].to_numpy().astype("timedelta64[ns]").astype(np.int64)
 
 
+def _rows(reader: Any, entity: str) -> pd.DataFrame:
+    """Every temporal row of ``entity`` in time order (a dataframe query keeps one row per stamp), its columns
+    ``<archetype>:<component>``."""
+    chunks = [c for c in reader.stream().to_chunks() if c.entity_path == entity and not c.is_static]
+    df = pd.concat([c.to_record_batch().to_pandas() for c in chunks], ignore_index=True)
+    return df.sort_values([TIMELINE, "rerun.controls.RowId"], kind="stable").reset_index(drop=True)
+
+
 def _stack(df: pd.DataFrame, column: str) -> np.ndarray:
     """(rows, k) from a column whose cells hold one k-vector each (Scalars with k series)."""
     return np.stack([np.asarray(cell, dtype=np.float64) for cell in df[column]])
@@ -211,11 +219,13 @@ def test_merge_with_the_converted_log_gives_one_recording(tmp_path: Path, log_pa
     assert names == {ix.name for ix in converted_store.schema().index_columns()}
 
     ours_tf = _frame(rr.chunk.RrdReader(ours).stream().collect(), "/tf")
-    theirs_tf = converted_store.reader(index=TIMELINE, contents="/tf").to_pandas()
+    theirs_tf = _rows(rr.chunk.RrdReader(converted), "/tf")  # the log's /tf: every link; its world -> base rows
+    theirs_tf = theirs_tf[[c[0] == "world" for c in theirs_tf["Transform3D:parent_frame"]]]
+    assert {c[0] for c in theirs_tf["Transform3D:child_frame"]} == {replay["header"].base_link}
     np.testing.assert_array_equal(_t_ns(ours_tf), _t_ns(theirs_tf))
     for comp in ("Transform3D:translation", "Transform3D:quaternion"):
         np.testing.assert_array_equal(
-            _stack_instances(ours_tf, f"/tf:{comp}"), _stack_instances(theirs_tf, f"/tf:{comp}")
+            _stack_instances(ours_tf, f"/tf:{comp}"), _stack_instances(theirs_tf, comp)
         )
 
 
