@@ -10,11 +10,12 @@ position) on ``/tf`` and every fixed joint on ``/tf_static``; a floating base ad
 - :attr:`TransformTree.static`: each fixed joint of the URDF, plus the extra frames given (the feet's wrench frames,
   which are operational frames of the model and not URDF links).
 
-A moving joint ``j`` between links ``p`` and ``c``: with Pinocchio's frame placements ``X_p`` (link ``p`` in its
-parent joint's frame), ``X_c`` (link ``c`` in joint ``j``'s frame) and joint placement ``L_j`` (joint ``j`` in its
-parent joint's frame), ``p -> c`` is ``X_p^-1 L_j M_j(theta) X_c`` where ``M_j`` is the rotation by ``theta``
-about the joint axis (revolute) or the translation ``theta * axis`` (prismatic): the constants come from the
-model once, only ``M_j`` is evaluated per frame (numpy over frames and joints; a few microseconds per frame).
+A moving joint ``j`` between links ``p`` and ``c``: with Pinocchio's frame placement ``X_p`` (link ``p`` in its
+parent joint's frame: not the identity behind a fixed joint) and joint placement ``L_j`` (joint ``j`` in its
+parent joint's frame; link ``c`` is at joint ``j``'s frame), ``p -> c`` is ``X_p^-1 L_j M_j(theta)`` where ``M_j``
+is the rotation by ``theta`` about the joint axis (revolute) or the translation ``theta * axis`` (prismatic): the
+constants come from the model once, only ``M_j`` is evaluated per frame (numpy over frames and joints; a few
+microseconds per frame).
 Rotations compose as unit quaternions (``x y z w``, geometry_msgs' order, Pinocchio's ``coeffs()`` order).
 """
 
@@ -74,7 +75,7 @@ class TransformTree:
 
     def __init__(self, parents: Sequence[str], children: Sequence[str], joint_names: Sequence[str],
                  q_index: np.ndarray, axis: np.ndarray, revolute: np.ndarray, a_t: np.ndarray, a_q: np.ndarray,
-                 b_t: np.ndarray, b_q: np.ndarray, static: Sequence[StaticTransform], nq: int) -> None:
+                 static: Sequence[StaticTransform], nq: int) -> None:
         self.parents = tuple(parents)
         self.children = tuple(children)
         self.joint_names = tuple(joint_names)
@@ -87,8 +88,6 @@ class TransformTree:
         self._revolute = revolute  # (k,) bool
         self._axis = axis  # (k, 3) unit axis in joint frame
         self._a_t, self._a_q = a_t, a_q  # (k, 3), (k, 4): parent link -> joint frame at theta = 0
-        self._b_t, self._b_q = b_t, b_q  # (k, 3), (k, 4): joint frame -> child link (identity in a plain URDF)
-        self._b_identity = bool(np.all(b_t == 0.0) and np.all(b_q[:, :3] == 0.0))
         self._prismatic = bool(np.any(~revolute))
         self._half = np.where(revolute, 0.5, 0.0)  # theta -> half angle (0: a prismatic joint does not rotate)
         # q_A (x) [axis sin(h), cos(h)] = cos(h) q_A + sin(h) [wA axis + vA x axis, -vA . axis]
@@ -129,7 +128,7 @@ class TransformTree:
         base = next(f for f in frames if f.type == pin.FrameType.BODY and f.parentJoint == 1
                     and frames[f.parentFrame].type == pin.FrameType.JOINT)
         parents, children, joints, index, axes, revolute = [world_frame], [base.name], [], [], [], []
-        a_t, a_q, b_t, b_q = [], [], [], []
+        a_t, a_q = [], []
         static: list[StaticTransform] = []
         for f in frames:
             if f.type != pin.FrameType.BODY or f.name == base.name:
@@ -146,8 +145,9 @@ class TransformTree:
             S = np.array(data.joints[j].S, dtype=float).reshape(6)  # [linear; angular] in the joint frame
             rot = float(np.linalg.norm(S[3:])) > 0.0
             axis = S[3:] if rot else S[:3]
+            if not f.placement.isIdentity():  # never from a URDF: a child link is its joint's frame
+                raise ModelError(f"link {f.name!r} is not at the frame of its joint {pm.names[j]!r}")
             t, quat = _se3(parent.placement.inverse() * pm.jointPlacements[j])
-            tb, qb = _se3(f.placement)
             parents.append(parent.name)
             children.append(f.name)
             joints.append(pm.names[j])
@@ -156,8 +156,6 @@ class TransformTree:
             revolute.append(rot)
             a_t.append(t)
             a_q.append(quat)
-            b_t.append(tb)
-            b_q.append(qb)
         links = {f.name for f in frames if f.type == pin.FrameType.BODY}
         for name, (link, offset) in extra_frames.items():
             if link not in links:
@@ -171,7 +169,7 @@ class TransformTree:
             return np.array(rows, dtype=float).reshape(-1, width)
 
         tree = cls(parents, children, joints, np.array(index, dtype=int), arr(axes, 3), np.array(revolute, bool),
-                   arr(a_t, 3), arr(a_q, 4), arr(b_t, 3), arr(b_q, 4), static, pm.nq)
+                   arr(a_t, 3), arr(a_q, 4), static, pm.nq)
         tree.mass_kg = self_mass
         return tree
 
@@ -194,11 +192,7 @@ class TransformTree:
         np.multiply(c, self._a_q, out=rot)
         rot += s * self._pd  # q_A (x) q_theta
         trans = out_t[..., 1:, :]
-        if self._b_identity:
-            trans[...] = self._a_t
-        else:
-            trans[...] = self._a_t + quat_rotate(rot, self._b_t)
-            rot[...] = quat_multiply(rot, self._b_q)
+        trans[...] = self._a_t
         if self._prismatic:
             trans += np.where(self._half == 0.0, theta, 0.0)[..., None] * self._a_axis
         out_t[..., 0, :] = q[..., 0:3]
