@@ -1,7 +1,7 @@
 """``fbid-sim``: list the scenarios, run one, or record them all to MCAP logs.
 
     fbid-sim list
-    fbid-sim run SCENARIO --controller pdff [--duration S] [--out PATH] [--force] ...
+    fbid-sim run SCENARIO --controller pdff [--duration S] [--out PATH] [--force] [--connect [URL]] ...
     fbid-sim record [SCENARIO ...] [--out-dir logs] [--force | --skip-existing]
 
 Errors are one line on stderr with a non-zero exit code: 2 bad arguments or input (an existing log
@@ -23,6 +23,8 @@ from pipeline.errors import OutputError
 
 from .run import RunResult, StopSignals, prepare, record
 from .scenarios import SCENARIOS, get_scenario
+
+DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"  # pipeline.viz.live.DEFAULT_URL (rerun imported lazily)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -48,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", required=True, help="pd, pdff or pdff_weighted (as the scenario offers)")
     run.add_argument("--out", type=Path, default=None, metavar="PATH",
                      help="log path (default: logs/<scenario>_<controller>.mcap)")
+    run.add_argument("--connect", nargs="?", const=DEFAULT_VIEWER_URL, default=None, metavar="URL",
+                     help="also stream the run to a running Rerun viewer as it is simulated: robot, contact forces, "
+                     f"torques (default {DEFAULT_VIEWER_URL}; start one with 'rerun')")
     common(run)
 
     rec = sub.add_parser("record", help="record every controller of the given (default: all) scenarios")
@@ -76,7 +81,16 @@ def _run_one(scenario: str, controller: str, path: Path, args: argparse.Namespac
                       total=round(setup.duration_s, 3),
                       bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
                       ) as update:
-        return record(setup, path, overwrite=args.force, progress=update, stop=stop)
+        return record(setup, path, overwrite=args.force, progress=update, stop=stop, live=_live(args))
+
+
+def _live(args: argparse.Namespace) -> object:
+    """The viewer of ``--connect`` (None: not asked, or not reachable: a warning said so)."""
+    if getattr(args, "connect", None) is None:
+        return None
+    from pipeline.viz.live import LiveTargets, LiveViewer
+
+    return LiveViewer.open(LiveTargets(connect=args.connect))
 
 
 def _interrupted(r: RunResult, path: Path) -> int:

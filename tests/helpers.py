@@ -1,12 +1,22 @@
-"""Helpers the tests share (importable as ``helpers``: pytest puts ``tests/`` on the path): a log-header builder
-and seeded random robot states consistent with a stance. Fixtures live in ``conftest.py``."""
+"""Helpers the tests share (importable as ``helpers``: pytest puts ``tests/`` on the path): a log-header builder,
+seeded random robot states consistent with a stance, and Rerun's gRPC receiver (``rerun --port P --save FILE``) with
+a reader of what it saved, for the live-streaming tests. Fixtures live in ``conftest.py``."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import contextlib
+import signal
+import socket
+import subprocess
+import sys
+import time
+import warnings
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import pinocchio as pin
 
 import sims.robots
@@ -65,3 +75,69 @@ def achievable_qdd(model: RobotModel, q, v, names, rng, tau_scale: float = 20.0)
     tau0 = rng.normal(scale=tau_scale, size=model.n_joints)
     qdd, _, _ = kkt_forward(fd.M, fd.h, fd.J_c, fd.Jdot_v, tau0)
     return fd, qdd, tau0
+
+
+# ---------------------------------------------------------------------------------------------
+# A Rerun receiver (live streaming tests)
+# ---------------------------------------------------------------------------------------------
+RERUN = Path(sys.executable).with_name("rerun")
+START_TIMEOUT_S = 30.0  # a Rerun process listening (the machine may be busy)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_listening(port: int, proc: subprocess.Popen[bytes] | None = None) -> None:
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        assert proc is None or proc.poll() is None, "the process exited before listening"
+        time.sleep(0.05)
+    raise AssertionError(f"nothing listens on port {port}")
+
+
+def stop(proc: subprocess.Popen[bytes]) -> None:
+    """SIGINT (a receiver finishes its file), then wait."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+@contextlib.contextmanager
+def receiver(path: Path, *args: str) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """``rerun [args] --save path``: Rerun's gRPC receiver writing what arrives to ``path``; its URL."""
+    port = free_port()
+    proc = subprocess.Popen([str(RERUN), "--port", str(port), *args, "--save", str(path)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        wait_listening(port, proc)
+        yield f"rerun+http://127.0.0.1:{port}/proxy", proc
+    finally:
+        stop(proc)
+
+
+def entity_rows(path: Path) -> dict[tuple[str, bool], pd.DataFrame]:
+    """Every row of every entity of the recording (static and temporal apart), in time order, without row ids."""
+    import rerun as rr
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a received stream has no footer (a legacy-format warning)
+        chunks = rr.chunk.RrdReader(path).stream().to_chunks()
+    parts: dict[tuple[str, bool], list[pd.DataFrame]] = {}
+    for c in chunks:
+        parts.setdefault((c.entity_path, c.is_static), []).append(c.to_record_batch().to_pandas())
+    out = {}
+    for key, frames in parts.items():
+        df = pd.concat(frames, ignore_index=True)
+        sort = [c for c in ("message_log_time",) if c in df]
+        df = df.sort_values(sort, kind="stable") if sort else df
+        out[key] = df.drop(columns=["rerun.controls.RowId"]).reset_index(drop=True)
+    return out

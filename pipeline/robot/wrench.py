@@ -165,6 +165,16 @@ class FootWrenches:
         points = [oMf[fid].translation.tolist() for fid in plan.fids]
         return self._express(R, self._accumulate(plan.feet, forces, points, o.tolist(), moments))
 
+    def world_forces(self, names: Sequence[str], lam: np.ndarray) -> np.ndarray:
+        """``(n_feet, 3)``: the resultant world force on each foot of the contact forces ``lam`` of ``names``."""
+        plan = self._contact_plan(tuple(names))
+        lam = np.asarray(lam, dtype=float)
+        out = np.zeros((len(self.feet), 3))
+        for foot, row in zip(plan.feet, plan.rows, strict=True):
+            if foot >= 0:
+                out[foot] += lam[row : row + 3]
+        return out
+
     def forces_in_frames(self, q: np.ndarray, f_world: np.ndarray) -> np.ndarray:
         """``(F, n_feet, 3)``: world forces per foot ``f_world (F, n_feet, 3)`` in each foot's frame at
         ``q (F, nq)``."""

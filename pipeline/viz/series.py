@@ -7,7 +7,7 @@ Both follow one plan, so the table of a batch gives the same series as its array
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -37,6 +37,7 @@ __all__ = [
     "TORQUE_SOURCES",
     "Series",
     "as_context",
+    "series_from_columns",
     "series_from_result",
     "series_from_table",
 ]
@@ -171,6 +172,14 @@ def series_from_table(header: LogHeader | LogContext, table: pd.DataFrame) -> li
     present = {str(c) for c in table.columns}
     plan = _plan(as_context(header), [src for src, _ in FORCE_SOURCES])
     return _series(plan, lambda pick: _column(table, pick[1]) if pick[1] in present else None)
+
+
+def series_from_columns(header: LogHeader | LogContext, columns: Mapping[str, np.ndarray],
+                        sources: Sequence[str]) -> list[Series]:
+    """The series of arrays named like table columns (:mod:`pipeline.replay.columns`), force ``sources`` in that
+    order: what a running simulation streams (``tau_ff_<joint>_Nm``, ``tau_<joint>_Nm``, ``f_<source>_<foot>_<axis>_N``)
+    before any replay."""
+    return _series(_plan(as_context(header), list(sources)), lambda pick: columns.get(pick[1]))
 
 
 def as_context(header: LogHeader | LogContext) -> LogContext:

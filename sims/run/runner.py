@@ -283,14 +283,27 @@ def simulate(setup: Setup, sink: Sink, progress: Callable[[float], None] | None 
 
 
 def record(setup: Setup, path: str | Path, *, overwrite: bool = False,
-           progress: Callable[[float], None] | None = None, stop: StopSignals | None = None) -> RunResult:
+           progress: Callable[[float], None] | None = None, stop: StopSignals | None = None,
+           live: Any = None) -> RunResult:
     """Run a prepared scenario and write its log to ``path`` (refuses to overwrite unless told to).
 
     SIGINT or SIGTERM during the run ends it after the current frame (``stop``, or a :class:`StopSignals`
     of its own): the log gets an ``interrupted`` event and is closed properly; ``result.interrupted``
-    names the signal."""
+    names the signal. ``live``: a :class:`pipeline.viz.live.LiveViewer` the run is also streamed to, batch by batch
+    (:class:`~sims.run.live.LiveSink`)."""
     with contextlib.ExitStack() as stack:
         if stop is None:
             stop = stack.enter_context(StopSignals())
         writer = stack.enter_context(LogWriter(path, setup.header, overwrite=overwrite))
-        return simulate(setup, McapSink(writer), progress, stop=stop)
+        if live is None:
+            return simulate(setup, McapSink(writer), progress, stop=stop)
+        from .live import LiveSink, TeeSink  # only a live run imports rerun
+
+        view = LiveSink(setup.header, live)
+        try:
+            result = simulate(setup, TeeSink(McapSink(writer), view), progress, stop=stop)
+        except BaseException:
+            view.abort()
+            raise
+        view.close()
+        return result

@@ -102,9 +102,9 @@ def test_tf_tree_of_the_log_is_pinocchio_forward_kinematics(recorded: dict[str, 
 
 
 def test_foot_wrenches_agree_with_the_replay_and_pinocchio(recorded: dict[str, Any]) -> None:
-    """Every 3rd frame: the recorded truth and pred forces are the replay's per-foot truth and eq-17 prediction (world) rotated into
-    each foot's frame (rotation from Pinocchio), and the truth moment is Pinocchio's Force algebra on the logged
-    ground-truth points; the markers' arrows are the force times the channel's scale."""
+    """Every 3rd frame: the recorded truth and pred forces are the replay's per-foot truth and eq-17 prediction
+    (world) rotated into each foot's frame (rotation from Pinocchio), and the truth moment is Pinocchio's Force
+    algebra on the logged ground-truth points; the markers' arrows are the force times the channel's scale."""
     h, topics, q, truth = recorded["header"], recorded["topics"], recorded["control"].q, recorded["truth"]
     pm = h.robot_spec.model().model
     data = pm.createData()
