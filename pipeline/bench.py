@@ -200,7 +200,9 @@ def synthetic_header(n_joints: int = 16, n_contacts: int = 8, n_truth_points: in
     )
     urdf = f'<robot name="bench"><link name="base"/>{links}{joints}</robot>'
     points = {f"c{i}": {"link": f"l{n_joints - 1}", "offset_m": [0.01 * i, 0.0, 0.0]} for i in range(n_contacts)}
-    spec = RobotSpec.from_dict({"name": "bench", "urdf_xml": urdf, "contact_points": points, "feet": {}})
+    names = list(points)
+    feet = {"f0": names[: n_contacts // 2], "f1": names[n_contacts // 2 :]} if n_contacts >= 2 else {}
+    spec = RobotSpec.from_dict({"name": "bench", "urdf_xml": urdf, "contact_points": points, "feet": feet})
     return LogHeader(
         robot_spec=spec,
         joint_names=tuple(f"j{i}" for i in range(n_joints)),
@@ -218,9 +220,10 @@ def synthetic_header(n_joints: int = 16, n_contacts: int = 8, n_truth_points: in
 def benchmark_logio(n_frames: int = 20_000, *, header: LogHeader | None = None) -> dict[str, float]:
     """Measured write and read speed of a log with every channel (a biped-sized frame by default).
 
-    Writes ``n_frames`` frames (5 messages each) plus one ground-truth message per frame, then reads
-    ``/fbid/control`` and ``/fbid/contact_truth`` back to arrays. Data are smooth seeded signals with
-    full-precision noise, like simulator output. Wall-clock time is used only to time the benchmark.
+    Writes ``n_frames`` frames as the recorder does: 5 messages (the full ``/tf`` included), the ground truth and,
+    for two force sources (truth, pred), a WrenchStamped per foot and the MarkerArray (12 messages per frame with
+    two feet), then reads ``/fbid/control`` and ``/fbid/contact_truth`` back to arrays. Data are smooth seeded
+    signals with full-precision noise, like simulator output. Wall-clock time is used only to time the benchmark.
     """
     h = synthetic_header() if header is None else header
     rng = np.random.default_rng(0)
@@ -235,6 +238,7 @@ def benchmark_logio(n_frames: int = 20_000, *, header: LogHeader | None = None) 
     force = rng.standard_normal((n_frames, p, 3))
     position = rng.standard_normal((n_frames, p, 3))
     touching = force[:, :, 2] > 0
+    wrench = rng.standard_normal((n_frames, 2, len(h.robot_spec.feet), 6))
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
         t0 = time.perf_counter()
@@ -244,6 +248,9 @@ def benchmark_logio(n_frames: int = 20_000, *, header: LogHeader | None = None) 
                 w.write_frame(t, q[k], v[k], qdd[k], q_des[k], v_des[k], tau_ff[k], tau_fb[k], tau[k], active[k])
                 if p:
                     w.write_truth(t, force[k], position[k], touching[k])
+                if h.robot_spec.feet:
+                    w.write_wrenches(t, "truth", wrench[k, 0])
+                    w.write_wrenches(t, "pred", wrench[k, 1])
             w.write_event(n_frames * h.control_dt_ns, "end", {"frames": n_frames})
         t_write = time.perf_counter() - t0
         size = path.stat().st_size
@@ -261,6 +268,7 @@ def benchmark_logio(n_frames: int = 20_000, *, header: LogHeader | None = None) 
         raise LogFormatError(f"benchmark: read {frames} control frames back, wrote {n_frames}")
     return {
         "n_frames": float(n_frames),
+        "messages_per_frame": 6.0 + (2 * (len(h.robot_spec.feet) + 1) if h.robot_spec.feet else 0),
         "write_frames_per_s": n_frames / t_write,
         "read_control_frames_per_s": frames / t_read,
         "read_truth_frames_per_s": truth_frames / t_truth if p else float("nan"),
@@ -330,7 +338,8 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {"inverse_dynamics": r}
     io_speed = benchmark_logio()
     results["logio"] = io_speed
-    print(f"log I/O, {io_speed['n_frames']:.0f} synthetic biped frames (6 messages each):")
+    print(f"log I/O, {io_speed['n_frames']:.0f} synthetic biped frames ({io_speed['messages_per_frame']:.0f} messages "
+          "each, as the recorder writes them):")
     print(f"  write          {io_speed['write_frames_per_s']:10.0f} frames/s  (mcap.writer.Writer)")
     print(f"  read control   {io_speed['read_control_frames_per_s']:10.0f} frames/s  (numpy CDR decode)")
     if args.log.exists():

@@ -30,8 +30,10 @@ from mcap_ros2.decoder import DecoderFactory
 
 import pipeline.io.cdr as cdr
 import pipeline.io.container as container
+import pipeline.io.msgdefs as msgdefs
 import pipeline.io.reader as reader
 import pipeline.io.schema as schema
+import pipeline.io.standard as standard
 import pipeline.io.writer as writer
 from pipeline import RobotSpec
 from pipeline.bench import benchmark_logio
@@ -937,6 +939,7 @@ def test_benchmark_reports_speeds() -> None:
     result = benchmark_logio(300)
     assert set(result) == {
         "n_frames",
+        "messages_per_frame",
         "write_frames_per_s",
         "read_control_frames_per_s",
         "read_truth_frames_per_s",
@@ -944,10 +947,10 @@ def test_benchmark_reports_speeds() -> None:
         "bytes_per_frame",
         "bytes_per_sim_s",
     }
-    assert result["n_frames"] == 300 and all(v > 0 for v in result.values())
+    assert result["n_frames"] == 300 and result["messages_per_frame"] == 12 and all(v > 0 for v in result.values())
 
 
-@pytest.mark.parametrize("module", [cdr, container, reader, schema, writer])
+@pytest.mark.parametrize("module", [cdr, container, reader, schema, writer, standard, msgdefs])
 def test_all_names_exist(module: Any) -> None:
     """Every name in __all__ exists (no advertised name the code does not have)."""
     for name in module.__all__:
