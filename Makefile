@@ -10,7 +10,7 @@ OUT    := out
 .PHONY: help venv test test-fast fuzz lint demo record replay batch bench evaluate notebooks clean
 
 help:
-	@echo "make demo    - install, record the biped logs (kept if present), replay them: out/<log>.{parquet,json,rrd}"
+	@echo "make demo    - install, record the biped logs (kept if present), replay them: out/<log>.{parquet,json,rrd,results.mcap}; says what to open"
 	@echo "make test    - run the test suite (what CI runs), 2 workers"
 	@echo "make test-fast - the suite without the tests marked slow (under a minute)"
 	@echo "make fuzz    - the log fuzzer with FUZZ_EXAMPLES (default 2000) mutated logs instead of make test's 50"
@@ -56,8 +56,8 @@ replay: $(STAMP)
 	@set -e; for log in $(LOGS)/*.mcap; do \
 		name=$$(basename $$log .mcap); \
 		$(VENV)/bin/fbid replay $$log --quiet --table $(OUT)/$$name.parquet \
-			--summary $(OUT)/$$name.json --rrd $(OUT)/$$name.rrd; \
-		echo "$(OUT)/$$name.{parquet,json,rrd}"; \
+			--summary $(OUT)/$$name.json --rrd $(OUT)/$$name.rrd --mcap $(OUT)/$$name.results.mcap; \
+		echo "$(OUT)/$$name.{parquet,json,rrd,results.mcap}"; \
 	done
 
 demo: $(STAMP)
@@ -65,6 +65,13 @@ demo: $(STAMP)
 	$(VENV)/bin/fbid-sim record biped_stand biped_squat_slow biped_squat_fast biped_knee_sparing biped_stepping \
 		--out-dir $(LOGS) --skip-existing
 	$(MAKE) --no-print-directory replay
+	@echo
+	@echo "Open what was made (biped stepping with PD+FF; any other log of $(LOGS)/ the same way):"
+	@echo "  Rerun, the recording with its layout:  $(VENV)/bin/rerun $(OUT)/biped_stepping_pdff.rrd"
+	@echo "  Rerun, live while it is computed:      $(VENV)/bin/fbid replay $(LOGS)/biped_stepping_pdff.mcap --spawn"
+	@echo "      (on a machine without a display:  ... --serve-web, then open the URL it prints)"
+	@echo "  Foxglove: open $(LOGS)/biped_stepping_pdff.mcap and $(OUT)/biped_stepping_pdff.results.mcap together,"
+	@echo "      then Layout > Import from file: viz/foxglove/biped.layout.json"
 
 batch: $(STAMP)
 	$(VENV)/bin/fbid batch $(LOGS) --out $(OUT)/batch

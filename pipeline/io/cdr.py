@@ -37,6 +37,7 @@ __all__ = [
 CDR_LE_HEADER = b"\x00\x01\x00\x00"  # encapsulation kind CDR_LE, options 0
 NS_PER_S = 1_000_000_000
 _STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: int32 sec, uint32 nanosec
+_FEW_STAMPS = 8  # up to this many stamps in a message, one struct call each; beyond, one numpy assignment
 
 
 class Layout:
@@ -197,14 +198,16 @@ class Encoder:
         self._stamp_offset = layout.stamp_offsets[0] if layout.stamp_offsets else None  # (an empty TFMessage: none)
         self.f64 = np.frombuffer(self.buf, dtype="<f8", offset=4, count=(len(self.buf) - 4) // 8)  # see f64_slots
         stamps = np.asarray(layout.stamp_offsets, dtype=np.intp) // 4
-        self._u32 = np.frombuffer(self.buf, dtype="<u4", count=len(self.buf) // 4) if len(stamps) > 1 else None
+        self._offsets = layout.stamp_offsets if len(stamps) <= _FEW_STAMPS else []  # struct calls: cheaper for few
+        many = len(stamps) > _FEW_STAMPS
+        self._u32 = np.frombuffer(self.buf, dtype="<u4", count=len(self.buf) // 4) if many else None
         self._sec_index, self._nanosec_index = stamps, stamps + 1
 
     def pack(self, sec: int, nanosec: int) -> bytes:
         """The message with every stamp set to ``(sec, nanosec)``, as bytes (the buffer stays for the next one)."""
         if self._u32 is None:
-            if self._stamp_offset is not None:
-                _STAMP.pack_into(self.buf, self._stamp_offset, sec, nanosec)
+            for offset in self._offsets:
+                _STAMP.pack_into(self.buf, offset, sec, nanosec)
         else:
             self._u32[self._sec_index] = sec  # sec >= 0 (the writer's t_ns >= 0): the same bytes as int32
             self._u32[self._nanosec_index] = nanosec

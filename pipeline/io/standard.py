@@ -20,6 +20,7 @@ transforms and keeps the last ``/robot_description`` for its URDF layer whatever
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Callable, Mapping, Sequence
 
@@ -155,14 +156,15 @@ class _Wrenches:
         self.topics = [wrench_topic(source, foot, namespace) for foot in feet]
         layouts = [wrench_layout(topic, frame) for topic, frame in zip(self.topics, frames, strict=True)]
         self.encoders = [Encoder(lay) for lay in layouts]
-        self.slots = [lay.f64_slots(["force", "torque"]) for lay in layouts]
+        first = [int(lay.f64_slots(["force"])[0]) for lay in layouts]  # force then torque: 6 float64 in a row
+        self.slots = [slice(i, i + 6) for i in first]
         self.markers_topic = wrench_markers_topic(source, namespace)
         markers = marker_array_layout(self.markers_topic, source, frames, ARROW_COLORS.get(source, _OTHER_COLOR),
                                       shaft_m)
         self.markers = Encoder(markers)
         self.end_slots = markers.f64_slots([f"end_{i}" for i in range(len(feet))])
         self.scale = scale
-        self.last_t = -1
+        self.metadata = {"arrow_scale_m_per_N": repr(scale)}
 
 
 class StandardMessages:
@@ -225,10 +227,10 @@ class StandardMessages:
             self._add(topic, WRENCH_STAMPED, t_ns, e.pack(*stamp), {})
         m = w.markers
         ends = w.scale * wrench[:, :3]
-        if not np.isfinite(ends).all():
+        if not math.isfinite(ends.sum()):
             ends = np.nan_to_num(ends, nan=0.0, posinf=0.0, neginf=0.0)  # no arrow where the force is undefined
         m.f64[w.end_slots] = ends.reshape(-1)
-        self._add(w.markers_topic, MARKER_ARRAY, t_ns, m.pack(*stamp), {"arrow_scale_m_per_N": repr(w.scale)})
+        self._add(w.markers_topic, MARKER_ARRAY, t_ns, m.pack(*stamp), w.metadata)
 
     def log(self, t_ns: int, level: int, msg: str, name: str | None = None) -> None:
         """An ``rcl_interfaces/msg/Log`` line on ``/rosout`` (``<namespace>/rosout`` for a replay's results)."""
