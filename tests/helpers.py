@@ -8,7 +8,6 @@ import contextlib
 import signal
 import socket
 import subprocess
-import sys
 import time
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
@@ -80,8 +79,19 @@ def achievable_qdd(model: RobotModel, q, v, names, rng, tau_scale: float = 20.0)
 # ---------------------------------------------------------------------------------------------
 # A Rerun receiver (live streaming tests)
 # ---------------------------------------------------------------------------------------------
-RERUN = Path(sys.executable).with_name("rerun")
+def _rerun_binary() -> str:
+    from pipeline.viz.live import bundled_viewer
+
+    return bundled_viewer()
+
+
+RERUN = _rerun_binary()  # the binary itself (not the Python wrapper, whose child a signal would not reach)
 START_TIMEOUT_S = 30.0  # a Rerun process listening (the machine may be busy)
+
+
+def default_sigint() -> None:
+    """In a child before exec: SIGINT back to its default (a test runner in the background has it ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def free_port() -> int:
@@ -101,9 +111,10 @@ def wait_listening(port: int, proc: subprocess.Popen[bytes] | None = None) -> No
     raise AssertionError(f"nothing listens on port {port}")
 
 
-def stop(proc: subprocess.Popen[bytes]) -> None:
-    """SIGINT (a receiver finishes its file), then wait."""
-    proc.send_signal(signal.SIGINT)
+def stop(proc: subprocess.Popen[bytes], sig: int = signal.SIGINT) -> None:
+    """``sig`` (SIGINT: a receiver finishes its file), then wait; killed if it does not end."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
     try:
         proc.wait(timeout=30)
     except subprocess.TimeoutExpired:
@@ -115,8 +126,8 @@ def stop(proc: subprocess.Popen[bytes]) -> None:
 def receiver(path: Path, *args: str) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     """``rerun [args] --save path``: Rerun's gRPC receiver writing what arrives to ``path``; its URL."""
     port = free_port()
-    proc = subprocess.Popen([str(RERUN), "--port", str(port), *args, "--save", str(path)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([RERUN, "--port", str(port), *args, "--save", str(path)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, preexec_fn=default_sigint)
     try:
         wait_listening(port, proc)
         yield f"rerun+http://127.0.0.1:{port}/proxy", proc

@@ -4,8 +4,9 @@ stream it live to Rerun viewers while it is computed."""
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
-import time
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -62,13 +63,18 @@ def _open_live(args: argparse.Namespace) -> Any:
 
 
 def _serve_until_interrupted(viewer: Any) -> None:
+    """Keep the served viewer up until SIGINT or SIGTERM (handled here even where the shell made SIGINT ignored, as
+    for a background job)."""
     print(f"fbid: the replay is done; the web viewer keeps serving it at {viewer.web_url}; Ctrl-C ends it",
           file=sys.stderr, flush=True)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        return
+        while not stop.wait(0.5):
+            pass
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def run(args: argparse.Namespace) -> int:

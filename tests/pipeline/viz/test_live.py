@@ -5,6 +5,7 @@ entities, row counts and values."""
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from helpers import RERUN, START_TIMEOUT_S, entity_rows, free_port, receiver, stop
+from helpers import RERUN, START_TIMEOUT_S, default_sigint, entity_rows, free_port, receiver, stop
 
 import pipeline.viz.live as live
 from pipeline.cli import main
@@ -84,25 +85,25 @@ def test_spawn_starts_the_viewer_and_streams_into_it(log: Path, tmp_path: Path,
     """``--spawn`` (no file needed) starts the viewer on --grpc-port and streams into it: here the viewer is
     Rerun's receiver saving what arrives (a headless stand-in for the window), which then equals a .rrd of the
     same replay."""
-    got = tmp_path / "spawned.rrd"
+    got, pid_file = tmp_path / "spawned.rrd", tmp_path / "viewer.pid"
     script = tmp_path / "viewer.sh"
-    script.write_text(f'#!/bin/sh\nexec "{RERUN}" "$@" --save "{got}"\n')
+    script.write_text(f'#!/bin/sh\necho $$ > "{pid_file}"\nexec "{RERUN}" "$@" --save "{got}"\n')
     script.chmod(0o755)
     monkeypatch.setattr(live, "bundled_viewer", lambda: str(script))
-    port = free_port()
-    assert main(["replay", str(log), "--spawn", "--grpc-port", str(port), "--quiet"]) == 0
+    assert main(["replay", str(log), "--spawn", "--grpc-port", str(free_port()), "--quiet"]) == 0
     assert main(["replay", str(log), "--rrd", str(tmp_path / "out.rrd"), "--quiet"]) == 0
-    pid = subprocess.run(["pgrep", "-f", f"--port {port}"], capture_output=True, text=True).stdout.split()
-    for p in pid:  # the spawned viewer runs detached, as a user's would: stop it to finish its file
-        with contextlib.suppress(ProcessLookupError):
-            import os
-
-            os.kill(int(p), signal.SIGINT)
+    pid = int(pid_file.read_text())  # the viewer runs detached, as a user's would: stop it to finish its file
+    os.kill(pid, signal.SIGTERM)  # (SIGINT may be ignored: it is when the test runner runs in the background)
     deadline = time.monotonic() + START_TIMEOUT_S
-    while time.monotonic() < deadline and subprocess.run(["pgrep", "-f", f"--port {port}"],
-                                                         capture_output=True).returncode == 0:
+    while time.monotonic() < deadline and Path(f"/proc/{pid}").exists() and "Z" not in _state(pid):
         time.sleep(0.05)
     assert_same_recording(got, tmp_path / "out.rrd")
+
+
+def _state(pid: int) -> str:
+    with contextlib.suppress(OSError):
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]
+    return "Z"
 
 
 def test_a_viewer_that_cannot_start_is_one_line(log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
@@ -133,8 +134,8 @@ def test_serve_web_serves_the_page_and_the_recording(log: Path, tmp_path: Path) 
         page = urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=30).read()
         assert b"<html" in page.lower()
         got = tmp_path / "late.rrd"
-        late = subprocess.Popen([str(RERUN), "--connect", f"rerun+http://127.0.0.1:{grpc}/proxy", "--save",
-                                 str(got)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        late = subprocess.Popen([RERUN, "--connect", f"rerun+http://127.0.0.1:{grpc}/proxy", "--save", str(got)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=default_sigint)
         size, deadline = -1, time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:  # until the file stops growing
             time.sleep(1.0)
