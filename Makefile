@@ -18,7 +18,7 @@ help:
 	@echo "make record  - record every scenario and controller to logs/<scenario>_<controller>.mcap (kept if present)"
 	@echo "make replay  - replay every log in logs/ to out/"
 	@echo "make batch   - replay every log in logs/ in parallel (fbid batch): out/batch/<log>/, out/batch/summary.{parquet,md}"
-	@echo "make bench   - speed ratios measured in one run (inverse_dynamics batched vs loop, log I/O)"
+	@echo "make bench   - speed ratios measured in one run (inverse_dynamics batched vs loop, log I/O, recording cost)"
 	@echo "make evaluate  - record (or reuse) the full-length logs, replay them: out/evaluation/results.{json,md} + figures"
 	@echo "make notebooks - execute notebooks/*.ipynb headless against out/evaluation (copies with outputs in out/evaluation/notebooks)"
 	@echo "make clean   - remove .venv and out/ (logs/ stays)"
@@ -78,6 +78,7 @@ batch: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m pipeline.bench
+	$(PY) -m sims.run.bench --duration 3 --repeats 3
 	@if ls $(LOGS)/*.mcap >/dev/null 2>&1; then \
 		$(PY) -m pipeline.batch $(LOGS) --workers 1 2 --engine process ray --repeats 2; \
 	else echo "(no logs in $(LOGS)/: run 'make record' for the batch speed-up)"; fi
