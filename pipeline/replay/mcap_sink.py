@@ -106,7 +106,9 @@ class McapResultsSink:
 
     def _frames(self, batch: FrameBatch, result: FrameResult, t_ns: list[int]) -> None:
         transforms = np.concatenate(self._tree.moving(batch.q), axis=2)  # (F, 1 + k, 7)
-        wrenches = {source: self._wrenches(batch, source, forces) for source, forces in result.forces_N.items()}
+        rotations = self._feet.rotations(batch.q)
+        wrenches = {source: self._wrenches(batch, source, forces, rotations)
+                    for source, forces in result.forces_N.items()}
         e, tau, std = self._tau, self._tau.views["effort"], self._std
         for k, t in enumerate(t_ns):
             stamp = divmod(t, NS_PER_S)
@@ -116,7 +118,7 @@ class McapResultsSink:
             for source, w in wrenches.items():
                 std.wrenches(t, source, w[k])
 
-    def _wrenches(self, batch: FrameBatch, source: str, forces: np.ndarray) -> np.ndarray:
+    def _wrenches(self, batch: FrameBatch, source: str, forces: np.ndarray, rotations: np.ndarray) -> np.ndarray:
         """``(F, n_feet, 6)``: the source's per-foot world forces in the feet's frames; the moment where known."""
         F = batch.n_frames
         out = np.full((F, forces.shape[1], 6), np.nan)
@@ -126,7 +128,7 @@ class McapResultsSink:
                 if np.all(np.isfinite(batch.truth_force[k])):
                     out[k] = self._feet.from_points(batch.q[k], names, batch.truth_force[k], batch.truth_position[k])
             return out
-        out[:, :, :3] = self._feet.forces_in_frames(batch.q, forces)
+        out[:, :, :3] = self._feet.forces_in_frames(batch.q, forces, rotations)
         return out
 
     def close(self, end: ReplayEnd, summary: dict[str, Any]) -> None:

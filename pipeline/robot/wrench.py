@@ -175,13 +175,13 @@ class FootWrenches:
                 out[foot] += lam[row : row + 3]
         return out
 
-    def forces_in_frames(self, q: np.ndarray, f_world: np.ndarray) -> np.ndarray:
-        """``(F, n_feet, 3)``: world forces per foot ``f_world (F, n_feet, 3)`` in each foot's frame at
-        ``q (F, nq)``."""
+    def rotations(self, q: np.ndarray) -> np.ndarray:
+        """``(F, n_feet, 3, 3)``: each wrench frame's world rotation at ``q (F, nq)``."""
         q = np.asarray(q, dtype=float)
-        f_world = np.asarray(f_world, dtype=float)
-        out = np.empty_like(f_world)
-        for k in range(q.shape[0]):
-            R, _ = self.poses(q[k])
-            out[k] = (f_world[k][:, None, :] @ R)[:, 0]
-        return out
+        return np.stack([self.poses(q[k])[0] for k in range(len(q))]) if len(q) else np.zeros((0, len(self.feet), 3, 3))
+
+    def forces_in_frames(self, q: np.ndarray, f_world: np.ndarray, rotations: np.ndarray | None = None) -> np.ndarray:
+        """``(F, n_feet, 3)``: world forces per foot ``f_world (F, n_feet, 3)`` in each foot's frame at
+        ``q (F, nq)`` (``rotations``: :meth:`rotations` of ``q``, computed once for several sources)."""
+        R = self.rotations(q) if rotations is None else rotations
+        return (np.asarray(f_world, dtype=float)[:, :, None, :] @ R)[:, :, 0, :]  # row vectors: f^T R = (R^T f)^T
