@@ -20,11 +20,10 @@ from pathlib import Path
 
 from pipeline.cli.common import EXIT_INTERRUPTED, guarded_main, one_line_errors, progress_bar
 from pipeline.errors import OutputError
+from pipeline.viz import DEFAULT_URL as DEFAULT_VIEWER_URL
 
 from .run import RunResult, StopSignals, prepare, record
 from .scenarios import SCENARIOS, get_scenario
-
-DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"  # pipeline.viz.live.DEFAULT_URL (rerun imported lazily)
 
 
 def _parser() -> argparse.ArgumentParser:

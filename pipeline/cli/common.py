@@ -67,7 +67,10 @@ def silence_stdout() -> None:
 
 
 def guarded_main(prog: str, run: Callable[[], int]) -> int:
-    """``run()`` with damage warnings as one line each; a closed output pipe is quiet (exit 141)."""
+    """``run()`` with damage warnings as one line each; a closed output pipe is quiet (exit 141). Rerun's own
+    log lines (its Rust core writes them to stderr, e.g. when a live viewer goes away) are off unless ``RUST_LOG``
+    says otherwise: what matters reaches the user as one of our lines."""
+    os.environ.setdefault("RUST_LOG", "off")  # read when rerun-sdk is first imported, which the commands do lazily
     with warning_lines(prog):
         try:
             code = run()

@@ -12,11 +12,11 @@ from typing import Any
 
 from ..replay.run import run_replay
 from ..replay.summary import format_summary
+from ..viz import DEFAULT_GRPC_PORT, DEFAULT_URL, DEFAULT_WEB_PORT
 from .common import progress_bar, replay_config, replay_options
 
 __all__ = ["add_parser", "run"]
 
-DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"  # pipeline.viz.live.DEFAULT_URL (not imported: rerun is lazy)
 
 
 def add_parser(sub: Any) -> None:
@@ -43,10 +43,11 @@ def add_parser(sub: Any) -> None:
     live.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream into it")
     live.add_argument("--serve-web", action="store_true", help="serve a web viewer from this process (for a "
                       "headless machine), print its URL, and keep serving after the replay until Ctrl-C")
-    live.add_argument("--grpc-port", type=int, default=9876, metavar="PORT",
-                      help="port of the viewer --spawn starts or of the server --serve-web hosts (default 9876)")
-    live.add_argument("--web-port", type=int, default=9090, metavar="PORT",
-                      help="port of the --serve-web web page (default 9090)")
+    live.add_argument("--grpc-port", type=int, default=DEFAULT_GRPC_PORT, metavar="PORT",
+                      help=f"port of the viewer --spawn starts or of the server --serve-web hosts (default "
+                      f"{DEFAULT_GRPC_PORT})")
+    live.add_argument("--web-port", type=int, default=DEFAULT_WEB_PORT, metavar="PORT",
+                      help=f"port of the --serve-web web page (default {DEFAULT_WEB_PORT})")
 
 
 def _open_live(args: argparse.Namespace) -> Any:

@@ -37,14 +37,12 @@ import rerun.blueprint as rrb
 from ..errors import FbidError, InputError, ViewerWarning
 from ..io.schema import LogHeader
 from ..io.source import LogContext
+from . import DEFAULT_GRPC_PORT, DEFAULT_URL, DEFAULT_WEB_PORT
 from .rerun import DEFAULT_FORCE_SCALE_M_PER_N, RecordingWriter
 
 __all__ = ["DEFAULT_GRPC_PORT", "DEFAULT_URL", "DEFAULT_WEB_PORT", "LiveTargets", "LiveViewer", "LiveWriter",
            "bundled_viewer"]
 
-DEFAULT_GRPC_PORT = 9876  # Rerun's: a viewer started with `rerun` listens there
-DEFAULT_WEB_PORT = 9090
-DEFAULT_URL = f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
 _SCHEMES = {"rerun": 80, "rerun+http": 80, "rerun+https": 443}
 CONNECT_TIMEOUT_S = 2.0  # how long a viewer may take to accept the connection
 SPAWN_TIMEOUT_S = 15.0  # how long a started viewer may take to listen
@@ -224,6 +222,7 @@ class LiveViewer:
             self.alive = False
             warnings.warn(f"the Rerun viewer at {self.url} stopped receiving ({err}); live streaming ended, the other "
                           "outputs are written", ViewerWarning, stacklevel=2)
+            self.recording.disconnect()  # drops what could not be sent
 
     def close(self) -> None:
         """Flush and disconnect (a served viewer stays until :meth:`shutdown`: the caller keeps the process up)."""
@@ -232,7 +231,8 @@ class LiveViewer:
             self.shutdown()
 
     def shutdown(self) -> None:
-        self.recording.disconnect()
+        if self.alive:
+            self.recording.disconnect()
         self.alive = False
 
 
@@ -252,6 +252,15 @@ class LiveWriter(RecordingWriter):
 
     def _sent(self) -> None:
         self.viewer.flush()
+
+    def add_series(self, t_ns: Any, q: Any, series: list[Any], truth_positions: Any = None,
+                   truth_forces: Any = None) -> None:
+        if self.viewer.alive:  # a viewer gone: nothing more is sent (it would pile up in memory)
+            super().add_series(t_ns, q, series, truth_positions, truth_forces)
+
+    def send_events(self, events: Iterable[Any]) -> None:
+        if self.viewer.alive:
+            super().send_events(events)
 
     def close(self, events: Iterable[Any] = ()) -> None:
         try:

@@ -148,3 +148,22 @@ def test_serve_web_serves_the_page_and_the_recording(log: Path, tmp_path: Path) 
     finally:
         stop(proc)
     assert proc.returncode == 0
+
+
+def test_a_viewer_that_goes_away_ends_the_stream_not_the_replay(log: Path, tmp_path: Path) -> None:
+    """The viewer connected, then killed before the first batch: one ViewerWarning naming it when the batch cannot
+    be delivered, nothing more is sent, and the replay's outputs are written."""
+    from pipeline.errors import ViewerWarning
+    from pipeline.replay import run_replay
+
+    got = tmp_path / "gone.rrd"
+    with receiver(got) as (url, proc):
+        viewer = live.LiveViewer.open(live.LiveTargets(connect=url))
+        assert viewer is not None
+        stop(proc, signal.SIGKILL)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            summary = run_replay(log, summary=tmp_path / "s.json", live=viewer)
+    gone = [w for w in caught if issubclass(w.category, ViewerWarning)]
+    assert len(gone) == 1 and f"the Rerun viewer at {url} stopped receiving" in str(gone[0].message)
+    assert not viewer.alive and summary["frames"] > 0 and (tmp_path / "s.json").stat().st_size > 0
