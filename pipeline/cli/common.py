@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..errors import FbidError, InputError, LogDamageWarning
+from ..errors import FbidError, InputError, LogDamageWarning, ViewerWarning
 from ..io.ros.roles import parse_topic_overrides
 from ..replay.config import DEFAULT_FORCE_ESTIMATORS, ReplayConfig
 from ..robot.urdf import FootSpec
@@ -45,13 +45,15 @@ EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a C tool killed by the closed pipe
 
 @contextlib.contextmanager
 def warning_lines(prog: str) -> Iterator[None]:
-    """Print every :class:`LogDamageWarning` as one line ``<prog>: warning: <message>`` on stderr."""
+    """Print every :class:`LogDamageWarning` and :class:`ViewerWarning` as one line ``<prog>: warning: <message>`` on
+    stderr."""
     with warnings.catch_warnings():
         warnings.simplefilter("always", LogDamageWarning)
+        warnings.simplefilter("always", ViewerWarning)
         shown: Callable[..., None] = warnings.showwarning
 
         def show(message: Warning | str, category: type[Warning], *args: Any, **kwargs: Any) -> None:
-            if issubclass(category, LogDamageWarning):
+            if issubclass(category, LogDamageWarning | ViewerWarning):
                 print(f"{prog}: warning: {message}", file=sys.stderr)
             else:
                 shown(message, category, *args, **kwargs)
@@ -71,7 +73,10 @@ def silence_stdout() -> None:
 
 
 def guarded_main(prog: str, run: Callable[[], int]) -> int:
-    """``run()`` with damage warnings as one line each; a closed output pipe is quiet (exit 141)."""
+    """``run()`` with damage warnings as one line each; a closed output pipe is quiet (exit 141). Rerun's own
+    log lines (its Rust core writes them to stderr, e.g. when a live viewer goes away) are off unless ``RUST_LOG``
+    says otherwise: what matters reaches the user as one of our lines."""
+    os.environ.setdefault("RUST_LOG", "off")  # read when rerun-sdk is first imported, which the commands do lazily
     with warning_lines(prog):
         try:
             code = run()
