@@ -5,7 +5,9 @@ One row per control frame, unit-carrying names, in this order::
     FRAME_COLUMNS                          t_ns, n_contacts, rows_J, rank_J, rank_A, cond_J, cond_A, underactuated,
                                            residual_eq15, tau_ff_error_Nm, Jv_norm_mps, constraint_acc_mps2
     tau_id_<joint>_Nm, tau_ff_<joint>_Nm, tau_<joint>_Nm      per joint (recomputed, logged feedforward, applied)
-    tau_residual_<joint>_Nm                measured - recomputed (a robot's log with efforts: model error, friction)
+    tau_residual_<joint>_Nm                measured - recomputed (a robot's log with efforts)
+    tau_model_residual_<joint>_Nm          its part no torque consistent with the dynamics has (model error,
+                                           friction; the rest only moves the internal force between the feet)
     f_<source>_<foot>_<axis>_N             per force source (truth first, then the estimators), foot and axis,
     f_<source>_<foot>_m<axis>_Nm           the moment at a 6-D foot frame (feet whose contact is their frame)
     f_err_<source>_N                       each estimator's error against truth right after its forces
@@ -31,6 +33,7 @@ __all__ = [
     "JUMP_CLASS_COLUMN",
     "JUMP_COLUMNS",
     "NUMERIC_COLUMNS",
+    "MODEL_RESIDUAL",
     "RESIDUAL",
     "TORQUE_SERIES",
     "TRUTH",
@@ -52,6 +55,7 @@ NUMERIC_COLUMNS = ("rank_J", "rank_A", "cond_A", "residual_eq15", "underactuated
                    "constraint_acc_mps2", "tau_ff_error_Nm")
 TORQUE_SERIES = ("tau_id", "tau_ff", "tau")  # recomputed (eq 15), logged feedforward, applied
 RESIDUAL = "tau_residual"  # measured - recomputed, where the ID used estimated accelerations
+MODEL_RESIDUAL = "tau_model_residual"  # measured - the closest dynamics-consistent torque (steps.torque_residuals)
 JUMP_CLASS_COLUMN = "jump_class"
 
 
@@ -80,8 +84,9 @@ JUMP_COLUMNS = tuple(jump_column(n) for n in JUMP_NAMES)
 
 def torques(batch: FrameBatch, result: FrameResult) -> dict[str, np.ndarray | None]:
     """The torque series per joint, ``(F, n)`` each (None: not in the log), in :data:`TORQUE_SERIES` order, then
-    the residual (None unless computed)."""
-    return {"tau_id": result.tau_id_Nm, "tau_ff": batch.tau_ff, "tau": batch.tau, RESIDUAL: result.tau_residual_Nm}
+    the residuals (None unless computed)."""
+    return {"tau_id": result.tau_id_Nm, "tau_ff": batch.tau_ff, "tau": batch.tau, RESIDUAL: result.tau_residual_Nm,
+            MODEL_RESIDUAL: result.tau_model_residual_Nm}
 
 
 def _per_foot_columns(cols: dict[str, np.ndarray], source: str, feet: Sequence[str], forces: np.ndarray,
@@ -108,8 +113,9 @@ def table(joints: Sequence[str], feet: Sequence[str], batch: FrameBatch, result:
             values = series[name]
             if values is not None:
                 cols[torque_column(name, joint)] = values[:, j]
-        if result.tau_residual_Nm is not None:
-            cols[torque_column(RESIDUAL, joint)] = result.tau_residual_Nm[:, j]
+        for name, values in ((RESIDUAL, result.tau_residual_Nm), (MODEL_RESIDUAL, result.tau_model_residual_Nm)):
+            if values is not None:
+                cols[torque_column(name, joint)] = values[:, j]
     for source, per_foot in result.forces_N.items():
         _per_foot_columns(cols, source, feet, per_foot, result.moments_Nm.get(source), moments_of)
         if source in result.force_error_N:

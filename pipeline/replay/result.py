@@ -37,7 +37,9 @@ class FrameResult:
     Scalars per frame ``(F,)``; ``tau_id_Nm (F, n)`` eq 15/16; ``forces_N[source] (F, n_feet, 3)`` the force
     on each foot (world, N) per source in order (``truth`` first when the log has it, then every registered
     estimator: ``pred``, ``est``, ``eq6``); ``force_error_N[source] (F,)`` ``||f_source - f_truth||`` over the
-    feet (only with truth).
+    feet (only with truth); on a robot's log with efforts, ``tau_residual_Nm = tau - tau_id`` and its part
+    ``tau_model_residual_Nm`` that no torque consistent with the dynamics has
+    (:func:`~pipeline.replay.steps.torque_residuals`).
     """
 
     t_ns: np.ndarray  # int64 ns
@@ -58,7 +60,8 @@ class FrameResult:
     jumps: Jumps | None = None
     jump_events: list[JumpEvent] = field(default_factory=list)
     moments_Nm: dict[str, np.ndarray] = field(default_factory=dict)
-    tau_residual_Nm: np.ndarray | None = None
+    tau_residual_Nm: np.ndarray | None = None  # (F, n) tau - tau_id (a robot's log with efforts)
+    tau_model_residual_Nm: np.ndarray | None = None  # (F, n) the part of tau no dynamics-consistent torque has
 
     @property
     def n_frames(self) -> int:

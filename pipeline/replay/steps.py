@@ -25,7 +25,7 @@ from .continuity import Continuity
 from .estimators import ESTIMATORS, EstimatorInputs
 from .result import FrameResult, JumpEvent, Jumps
 
-__all__ = ["ContactSets", "contact_sets", "measured_acceleration", "replay_batch"]
+__all__ = ["ContactSets", "contact_sets", "measured_acceleration", "replay_batch", "torque_residuals"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,24 @@ def measured_acceleration(batch: FrameBatch, next_batch: FrameBatch | None) -> n
     if next_batch is not None:
         qdd[-1] = (next_batch.v[0] - batch.v[-1]) / ((int(next_batch.t_ns[0]) - int(batch.t_ns[-1])) * 1e-9)
     return qdd
+
+
+def torque_residuals(tau: np.ndarray, res: InverseDynamicsResult) -> tuple[np.ndarray, np.ndarray]:
+    """``(tau - tau_id, tau - tau*)``, ``(F, n)`` each (N m): the measured torque ``tau`` against eq 15's, and
+    against the closest torque consistent with the dynamics.
+
+    With ``A = S_u Q^T S^T`` and ``b_u = S_u Q^T (M qdd + h)``, every torque with ``A tau = b_u`` produces the
+    motion with some contact force; eq 15 returns the least-norm one, ``tau_id = A^+ b_u``. Where ``A`` has a
+    null space (two feet or more down: the internal force between them is free), the applied torque differs from
+    ``tau_id`` by a null-space part ``(I - A^+ A) tau`` that only changes that internal force: no model error.
+    The closest consistent torque is ``tau* = tau - A^+ (A tau - b_u)``, and the model residual
+    ``A^+ (A tau - b_u) = P S^T tau - tau_id`` (``P = A^+ S_u Q^T``, the eq-15 projector; with eq-16 weights
+    the closest in the weighted norm) is the part of ``tau`` that only model error, friction, calibration,
+    unmodelled external forces or errors of the estimated motion and contacts explain. With one 6-D foot (or
+    none) ``A`` has no null space and the two are the same.
+    """
+    consistent = (res.P[..., :, 6:] @ tau[..., :, None])[..., 0]  # A^+ A tau
+    return tau - res.tau, consistent - res.tau
 
 
 def _cond_J(J_c: np.ndarray, rank: np.ndarray, decomposition: ContactFactorization | None = None) -> np.ndarray:
@@ -146,7 +164,8 @@ def replay_batch(ctx: ReplayContext, batch: FrameBatch, next_batch: FrameBatch |
 
     The inverse dynamics takes the log's ``qdd_des`` (a controller's log), else the acceleration estimated from the
     measurements (``batch.qdd``: a robot's log), which is then also ``est``'s measured acceleration, and the
-    residual ``tau - tau_id`` per joint is reported where the log has efforts."""
+    residuals ``tau - tau_id`` and ``tau - tau*`` (:func:`torque_residuals`) per joint are reported where the log
+    has efforts."""
     qdd = batch.qdd_des if batch.qdd_des is not None else batch.qdd
     if qdd is None:
         raise InputError(f"{ctx.log.source}: the frames have neither desired nor estimated accelerations")
@@ -158,7 +177,9 @@ def replay_batch(ctx: ReplayContext, batch: FrameBatch, next_batch: FrameBatch |
     x = EstimatorInputs(batch, fd, res, dec, qdd_meas, np.all(np.isfinite(qdd_meas), axis=1), ctx.log.has_feedforward)
     forces, errors, moments = _per_foot(ctx, sets, fd.J_c.shape[1], x, _truth_per_foot(ctx, batch))
     jv, acc = constraint_consistency(fd.J_c, fd.Jdot_v, batch.v, qdd)
-    residual = batch.tau - res.tau if batch.qdd_des is None and batch.tau is not None else None
+    residual = model_residual = None
+    if batch.qdd_des is None and batch.tau is not None:
+        residual, model_residual = torque_residuals(batch.tau, res)
     jumps: Jumps | None = None
     events: list[JumpEvent] = []
     if continuity is not None:
@@ -167,4 +188,4 @@ def replay_batch(ctx: ReplayContext, batch: FrameBatch, next_batch: FrameBatch |
     return FrameResult(t_ns=batch.t_ns.astype(np.int64), **_numerics(ctx, batch, sets, res, fd.J_c),
                        Jv_norm_mps=jv, constraint_acc_mps2=acc, tau_id_Nm=res.tau, forces_N=forces,
                        force_error_N=errors, jumps=jumps, jump_events=events, moments_Nm=moments,
-                       tau_residual_Nm=residual)
+                       tau_residual_Nm=residual, tau_model_residual_Nm=model_residual)

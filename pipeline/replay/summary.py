@@ -55,8 +55,9 @@ class SummaryAccumulator:
         self.max_jump_same_contacts: dict[str, float | None] = dict.fromkeys(_SAME_CONTACTS)
         self.underactuated = 0
         self.max_cond = 0.0
-        self.residual_sq: np.ndarray | None = None  # per joint: sum of squared residuals, and their count
-        self.residual_n: np.ndarray | None = None
+        # per residual (tau_residual, tau_model_residual, tau_internal) and joint: sum of squares, finite count
+        self.residual_sq: dict[str, np.ndarray] = {}
+        self.residual_n: dict[str, np.ndarray] = {}
         self.contact_frames: np.ndarray | None = None  # per foot: frames in contact (a robot's log)
         self.t0 = time.perf_counter()
 
@@ -85,12 +86,12 @@ class SummaryAccumulator:
             self.max_cond = max(self.max_cond, float(np.max(r.cond_A[finite])))
         if r.jumps is not None:
             self._add_jumps(r)
-        if r.tau_residual_Nm is not None:
-            res = r.tau_residual_Nm
-            ok = np.isfinite(res)
-            sq, n = np.where(ok, res, 0.0) ** 2, ok
-            self.residual_sq = sq.sum(axis=0) + (0.0 if self.residual_sq is None else self.residual_sq)
-            self.residual_n = n.sum(axis=0) + (0 if self.residual_n is None else self.residual_n)
+        if r.tau_residual_Nm is not None and r.tau_model_residual_Nm is not None:
+            for key, res in (("tau_residual", r.tau_residual_Nm), ("tau_model_residual", r.tau_model_residual_Nm),
+                             ("tau_internal", r.tau_residual_Nm - r.tau_model_residual_Nm)):
+                ok = np.isfinite(res)
+                self.residual_sq[key] = (np.where(ok, res, 0.0) ** 2).sum(axis=0) + self.residual_sq.get(key, 0.0)
+                self.residual_n[key] = ok.sum(axis=0) + self.residual_n.get(key, 0)
         if batch.qdd is not None and batch.contact_active is not None:
             c = batch.contact_active.sum(axis=0)
             self.contact_frames = c if self.contact_frames is None else self.contact_frames + c
@@ -149,11 +150,13 @@ class SummaryAccumulator:
         }
 
     def _robot_log_keys(self) -> dict[str, Any]:
-        """A robot's log only: the RMS of ``tau - tau_id`` per joint and the frames each foot touched."""
+        """A robot's log only: per joint the RMS of ``tau - tau_id`` (``tau_residual_rms_Nm``), of its model
+        residual (``tau_model_residual_rms_Nm``, :func:`~.steps.torque_residuals`) and of the rest, the internal-force
+        part (``tau_internal_rms_Nm``); the frames each foot touched."""
         out: dict[str, Any] = {}
-        if self.residual_sq is not None and self.residual_n is not None:
-            rms = np.sqrt(self.residual_sq / np.maximum(self.residual_n, 1))
-            out["tau_residual_rms_Nm"] = dict(zip(self.ctx.log.joint_names, rms.tolist(), strict=True))
+        for key, sq in self.residual_sq.items():
+            rms = np.sqrt(sq / np.maximum(self.residual_n[key], 1))
+            out[f"{key}_rms_Nm"] = dict(zip(self.ctx.log.joint_names, rms.tolist(), strict=True))
         if self.contact_frames is not None:
             out["contact_frames"] = dict(zip(self.ctx.log.contact_names, self.contact_frames.tolist(), strict=True))
         return out
@@ -192,9 +195,11 @@ def format_summary(s: Mapping[str, Any]) -> str:
                  f"q_only {j['q_only']} (harmless), unexplained {j['unexplained']}; with unchanged contacts "
                  f"max jump raw Q {_num(mj['Q_raw'], '.2g')}, canonical Q {_num(mj['Q_canonical'], '.2g')}, "
                  f"P {_num(mj['P'], '.2g')}, tau {_num(mj['tau_Nm'], '.2g')} N m")
-    if s.get("tau_residual_rms_Nm"):
-        worst = sorted(s["tau_residual_rms_Nm"].items(), key=lambda kv: -kv[1])[:3]
-        lines.append("  measured - ID torque, RMS (N m), largest: " + ", ".join(f"{j} {v:.3g}" for j, v in worst))
+    for key, what in (("tau_residual_rms_Nm", "measured - ID torque"),
+                      ("tau_model_residual_rms_Nm", "of it, inconsistent with the dynamics (model error)")):
+        if s.get(key):
+            worst = sorted(s[key].items(), key=lambda kv: -kv[1])[:3]
+            lines.append(f"  {what}, RMS (N m), largest: " + ", ".join(f"{j} {v:.3g}" for j, v in worst))
     rl = s.get("robot_log")
     if rl:
         base = rl["base"]

@@ -49,6 +49,7 @@ TORQUE_SOURCES: tuple[tuple[str, tuple[int, int, int]], ...] = (
     ("tau_ff", (255, 127, 14)),
     ("tau", (44, 160, 44)),
     ("tau_residual", (214, 39, 40)),
+    ("tau_model_residual", (140, 86, 75)),
 )
 FORCE_SOURCES: tuple[tuple[str, tuple[int, int, int]], ...] = (
     (TRUTH, (90, 90, 90)),
@@ -168,7 +169,7 @@ def series_from_table(header: LogHeader | LogContext, table: pd.DataFrame) -> li
     names containing ``_`` are unambiguous::
 
         tau_id_<joint>_Nm, tau_ff_<joint>_Nm, tau_<joint>_Nm,
-        tau_residual_<joint>_Nm                                 -> /torques/<joint>
+        tau_residual_<joint>_Nm, tau_model_residual_<joint>_Nm  -> /torques/<joint>
         f_<source>_<foot>_<axis>_N  (source truth|pred|est|eq6) -> /forces/<foot>/<axis>
         f_<source>_<foot>_m<axis>_Nm (6-D foot frames)          -> /moments/<foot>/<axis>
         f_err_<source>_N                                        -> /force_error/<source>
