@@ -122,7 +122,7 @@ def _record_all(args: argparse.Namespace, stop: StopSignals) -> int:
     except OSError as err:
         raise OutputError(f"{args.out_dir}: cannot create the output directory: {err.strerror or err}") from err
     for name in names:
-        for controller in SCENARIOS[name].controllers:
+        for controller in get_scenario(name).controllers:
             path = args.out_dir / f"{name}_{controller}.mcap"
             if path.exists() and args.skip_existing and not args.force:
                 print(f"{path}: exists, kept")

@@ -62,3 +62,31 @@ def compare_with_truth(fbid_log: Path, table: pd.DataFrame, feet: Sequence[str],
             np.abs(table[f"f_pred_{foot}_z_N"].to_numpy()) > 0
         agree &= detected == in_truth
     return TruthComparison(agree, {s: np.stack(e, axis=1) for s, e in errors.items()}, weight, t)
+
+
+def moment_rms_fraction(fbid_log: Path, table: pd.DataFrame, feet: Sequence[str], offset_ns: int,
+                        source: str = "est") -> float:
+    """RMS over frames and 6-D feet of the error of ``source``'s moment at each foot frame (world axes) against the
+    truth's, ``sum_i (p_i - o_foot) x f_i`` over the foot's truth points, as a fraction of ``m g`` times the sole's
+    half length (the largest moment a foot carrying the robot's weight can take about its frame, a scale)."""
+    with open_log(fbid_log) as r:
+        truth = r.read_truth()
+        control = r.read_control()
+        points = list(r.header.truth_point_names)
+        spec = r.header.robot_spec
+    model = spec.model()
+    t = table["t_ns"].to_numpy() - offset_ns
+    idx = np.searchsorted(truth.t_ns, t)
+    cidx = np.searchsorted(control.t_ns, t)
+    errors, scale = [], []
+    for foot in feet:
+        frame = spec.foot_frames[foot].name
+        sel = [points.index(p) for p in spec.feet[foot]]
+        origin = np.stack([model.contact_positions(q, [frame])[0] for q in control.q[cidx]])
+        arm = truth.position[idx][:, sel] - origin[:, None, :]
+        m_truth = np.cross(arm, truth.force[idx][:, sel]).sum(axis=1)
+        m_est = table[[f"f_{source}_{foot}_m{a}_Nm" for a in "xyz"]].to_numpy()
+        errors.append(np.linalg.norm(m_est - m_truth, axis=1))
+        scale.append(float(np.max(np.linalg.norm(arm[0, :, :2], axis=1))))
+    weight = model.total_mass_kg * 9.81
+    return float(np.sqrt(np.mean(np.stack(errors) ** 2)) / (weight * max(scale)))

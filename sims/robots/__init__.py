@@ -12,7 +12,12 @@ ROBOT_NAMES = ("biped", "quadruped")
 
 
 def load(name: str) -> RobotSpec:
-    """The spec of a bundled robot: ``"biped"`` or ``"quadruped"``."""
+    """The spec of a bundled robot (``"biped"``, ``"quadruped"``) or of one of ``example-robot-data``
+    (:data:`~sims.robots.external.EXTERNAL_ROBOTS`: ``"solo12"``, ``"talos_reduced"``)."""
+    from .external import EXTERNAL_ROBOTS, external_spec
+
+    if name in EXTERNAL_ROBOTS:
+        return external_spec(name)
     if name not in ROBOT_NAMES:
-        raise UnknownNameError("robot", name, ROBOT_NAMES)
+        raise UnknownNameError("robot", name, ROBOT_NAMES + tuple(EXTERNAL_ROBOTS))
     return RobotSpec.from_json_file(ROBOTS_DIR / f"{name}.json")

@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from pipeline.errors import UnknownNameError
 
 from .biped import BIPED_SCENARIOS
+from .external import EXTERNAL_SCENARIOS
 from .quadruped import QUADRUPED_SCENARIOS
 from .scenario import Scenario
 
@@ -28,7 +29,10 @@ SCENARIOS: dict[str, Scenario] = _merge(BIPED_SCENARIOS, QUADRUPED_SCENARIOS)
 
 
 def get_scenario(name: str) -> Scenario:
+    """A scenario of :data:`SCENARIOS`, or of a robot we did not make (:data:`~.external.EXTERNAL_SCENARIOS`)."""
     try:
         return SCENARIOS[name]
     except KeyError:
-        raise UnknownNameError("scenario", name, sorted(SCENARIOS)) from None
+        if name in EXTERNAL_SCENARIOS:
+            return EXTERNAL_SCENARIOS[name]
+        raise UnknownNameError("scenario", name, sorted(SCENARIOS) + sorted(EXTERNAL_SCENARIOS)) from None
