@@ -7,6 +7,8 @@ What a real robot's log holds, from an fbid log (:func:`export_fbid_log`) or any
     /imu                 sensor_msgs/msg/Imu          orientation, angular velocity (base frame), proper
                                                       acceleration R^T (pdd + g) (base frame, REP 145)
     /robot_description   std_msgs/msg/String          the URDF, once
+    /<foot>/wrench       geometry_msgs/msg/WrenchStamped  optional: a foot's force/torque sensor (its link's axes)
+    /<foot>/contact      std_msgs/msg/Bool            optional: a foot's contact flag
 
 Formats (:data:`FORMATS`): ``ros2-mcap`` (one ``.mcap`` file, what ``ros2 bag record -s mcap`` writes inside its
 folder), ``rosbag2-sqlite3`` and ``rosbag2-mcap`` (rosbag2 folders with ``metadata.yaml``), ``ros1`` (a ``.bag``).
@@ -22,8 +24,8 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +51,8 @@ class ExportNoise:
     base_position_m: float = 0.0  # the pose's position (motion capture, state estimator)
     base_rotation_rad: float = 0.0  # the pose's and the IMU's orientation (a random rotation vector per frame)
     gyro_radps: float = 0.0  # the IMU's angular velocity
+    accel_mps2: float = 0.0  # the IMU's linear acceleration: white noise
+    accel_bias_mps2: float = 0.0  # and a constant bias per axis (drawn once)
     seed: int = 0
 
     def describe(self) -> dict[str, float]:
@@ -67,6 +71,11 @@ class StandardTopics:
     tau: np.ndarray | None
     urdf: str
     base_link: str
+    #: per foot, a force/torque sensor: ``(link, (F, 6) force N and torque N m in the link's axes)``, written as
+    #: ``/<foot>/wrench`` (``geometry_msgs/msg/WrenchStamped``, ``frame_id`` the link)
+    foot_wrench: Mapping[str, tuple[str, np.ndarray]] = field(default_factory=dict)
+    #: per foot, a contact flag ``(F,)`` bool, written as ``/<foot>/contact`` (``std_msgs/msg/Bool``)
+    contact_flags: Mapping[str, np.ndarray] = field(default_factory=dict)
 
 
 def _rotate(quat_xyzw: np.ndarray, vec: np.ndarray) -> np.ndarray:
@@ -93,15 +102,38 @@ def _small_rotations(rng: np.random.Generator, sigma: float, n: int) -> np.ndarr
     return np.concatenate([axis * np.sin(half)[:, None], np.cos(half)[:, None]], axis=1)
 
 
-def _imu(data: StandardTopics) -> tuple[np.ndarray, np.ndarray]:
-    """IMU angular velocity (base frame) and proper acceleration ``R^T (pdd + g z)`` (base frame), ``(F, 3)``."""
+def _imu(data: StandardTopics, offset_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """IMU angular velocity (base frame) and proper acceleration ``R^T (pdd + g z)`` (base axes), ``(F, 3)``, of an
+    IMU at the base origin, or at ``offset_m`` in the base frame (``+ omegadot x r + omega x (omega x r)``)."""
     quat = data.q[:, 3:7]
     vel_world = _rotate(quat, data.v[:, 0:3])
     t_s = (data.t_ns - data.t_ns[0]) * 1e-9
     acc_world = np.gradient(vel_world, t_s, axis=0) if len(t_s) > 1 else np.zeros_like(vel_world)
     acc_world[:, 2] += GRAVITY_MPS2
     conj = quat * np.array([-1.0, -1.0, -1.0, 1.0])
-    return data.v[:, 3:6].copy(), _rotate(conj, acc_world)
+    omega = data.v[:, 3:6].copy()
+    acc = _rotate(conj, acc_world)
+    if offset_m is not None:
+        omega_dot = np.gradient(omega, t_s, axis=0) if len(t_s) > 1 else np.zeros_like(omega)
+        acc = acc + np.cross(omega_dot, offset_m) + np.cross(omega, np.cross(omega, offset_m))
+    return omega, acc
+
+
+def _imu_mounting(data: StandardTopics, imu_frame: str | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(R_base_imu (3, 3), r (3,))`` of a link rigidly attached to the base link (Pinocchio on the URDF)."""
+    if imu_frame is None or imu_frame == data.base_link:
+        return None
+    import pinocchio as pin
+
+    from pipeline.robot.urdf import strip_mesh_files
+
+    model = pin.buildModelFromXML(strip_mesh_files(data.urdf)[0], pin.JointModelFreeFlyer())
+    if not model.existFrame(imu_frame, pin.FrameType.BODY):
+        raise ValueError(f"imu_frame {imu_frame!r} is not a link of the URDF")
+    frame = model.frames[model.getFrameId(imu_frame, pin.FrameType.BODY)]
+    if frame.parentJoint != 1:
+        raise ValueError(f"imu_frame {imu_frame!r} is not rigidly attached to the base link {data.base_link!r}")
+    return frame.placement.rotation.copy(), frame.placement.translation.copy()
 
 
 class _Bag:
@@ -167,15 +199,22 @@ class _Bag:
             self._tmp.cleanup()
 
 
-def _noisy(data: StandardTopics, noise: ExportNoise | None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None,
-                                                                     np.ndarray, np.ndarray]:
-    """Measured q, v, tau, IMU gyro and orientation with the noise added (seeded)."""
+def _noisy(data: StandardTopics, noise: ExportNoise | None, mounting: tuple[np.ndarray, np.ndarray] | None = None
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray, np.ndarray]:
+    """Measured q, v, tau, IMU gyro, orientation and proper acceleration (in the IMU's axes where it is mounted
+    elsewhere than the base: ``mounting``) with the noise added (seeded)."""
     q, v = data.q.copy(), data.v.copy()
     tau = None if data.tau is None else data.tau.copy()
-    gyro, _ = _imu(data)
+    gyro, acc = _imu(data, None if mounting is None else mounting[1])
     imu_quat = q[:, 3:7].copy()
+    if mounting is not None:  # the IMU's axes: R_imu = R_base R_base_imu
+        R = mounting[0]
+        gyro, acc = gyro @ R, acc @ R
+        import pinocchio as pin
+
+        imu_quat = _quat_multiply(imu_quat, np.tile(np.asarray(pin.Quaternion(R).coeffs()), (len(q), 1)))
     if noise is None:
-        return q, v, tau, gyro, imu_quat
+        return q, v, tau, gyro, imu_quat, acc
     rng = np.random.default_rng(noise.seed)
     F, n = len(q), len(data.joint_names)
     q[:, 7:] += rng.normal(scale=noise.q_rad, size=(F, n)) if noise.q_rad else 0.0
@@ -189,38 +228,40 @@ def _noisy(data: StandardTopics, noise: ExportNoise | None) -> tuple[np.ndarray,
         imu_quat = _quat_multiply(imu_quat, _small_rotations(rng, noise.base_rotation_rad, F))
     if noise.gyro_radps:
         gyro = gyro + rng.normal(scale=noise.gyro_radps, size=(F, 3))
-    return q, v, tau, gyro, imu_quat
+    if noise.accel_mps2 or noise.accel_bias_mps2:
+        acc = acc + rng.normal(scale=noise.accel_bias_mps2, size=3) + rng.normal(scale=noise.accel_mps2, size=(F, 3))
+    return q, v, tau, gyro, imu_quat, acc
 
 
 def write_standard_log(path: str | Path, data: StandardTopics, fmt: str, *, noise: ExportNoise | None = None,
                        pose_every: int = 1, drop_fraction: float = 0.0, imu: bool = True, pose: bool = True,
                        efforts: bool = True, joint_states: bool = True, name_order: Sequence[str] | None = None,
-                       time_offset_ns: int = EPOCH_NS, seed: int = 0,
-                       header_stamps_ns: np.ndarray | None = None) -> Path:
+                       time_offset_ns: int = EPOCH_NS, seed: int = 0, header_stamps_ns: np.ndarray | None = None,
+                       imu_frame: str | None = None) -> Path:
     """Write ``data`` as a robot's log at ``path`` (see the module docstring); returns the path.
 
     ``drop_fraction`` of the joint-state frames (and their IMU messages) are left out at random (uneven stamps);
     ``name_order``: the joint order of ``/joint_states`` (default: reversed model order); ``header_stamps_ns``:
-    other header stamps than ``data.t_ns`` (the bag's receive times stay ``data.t_ns``: a clock going backwards).
-    Refuses an existing path.
+    other header stamps than ``data.t_ns`` (the bag's receive times stay ``data.t_ns``: a clock going backwards);
+    ``imu_frame``: a link rigidly attached to the base where the IMU sits (its axes, its lever arm). The feet's
+    wrenches and contact flags of ``data`` are written at every kept frame. Refuses an existing path.
     """
     path = Path(path)
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
     if path.exists():
         raise FileExistsError(f"{path} exists")
-    q, v, tau, gyro, imu_quat = _noisy(data, noise)
-    _, proper_acc = _imu(data)
+    q, v, tau, gyro, imu_quat, proper_acc = _noisy(data, noise, _imu_mounting(data, imu_frame))
     keep = np.ones(len(data.t_ns), dtype=bool)
     if drop_fraction > 0:
         rng = np.random.default_rng(seed)
         keep[1:-1] = rng.random(len(keep) - 2) >= drop_fraction
     names = list(name_order) if name_order is not None else list(reversed(data.joint_names))
-    cols = [data.joint_names.index(j) for j in names]
+    signals = _Signals(q, v, tau if efforts else None, gyro, imu_quat, proper_acc, keep, names,
+                       [data.joint_names.index(j) for j in names], imu_frame or data.base_link)
     bag = _Bag(path, fmt)
     try:
-        _write_messages(bag, data, q, v, tau if efforts else None, gyro, imu_quat, proper_acc, keep, names, cols,
-                        pose_every, (joint_states, imu, pose), time_offset_ns,
+        _write_messages(bag, data, signals, pose_every, (joint_states, imu, pose), time_offset_ns,
                         data.t_ns if header_stamps_ns is None else np.asarray(header_stamps_ns))
         bag.close()
     except BaseException:
@@ -230,11 +271,24 @@ def write_standard_log(path: str | Path, data: StandardTopics, fmt: str, *, nois
     return path
 
 
-def _write_messages(bag: _Bag, data: StandardTopics, q: np.ndarray, v: np.ndarray, tau: np.ndarray | None,
-                    gyro: np.ndarray, imu_quat: np.ndarray, proper_acc: np.ndarray, keep: np.ndarray,
-                    names: list[str], cols: list[int], pose_every: int, which: tuple[bool, bool, bool],
-                    time_offset_ns: int, stamps_ns: np.ndarray) -> None:
-    T = bag.store.types
+@dataclass(frozen=True)
+class _Signals:
+    """What is written, per frame: the measured state, the IMU's readings in its frame, the frames kept and the
+    joint order of ``/joint_states`` (``cols``: model columns of ``names``)."""
+
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray | None
+    gyro: np.ndarray
+    imu_quat: np.ndarray
+    acc: np.ndarray
+    keep: np.ndarray
+    names: list[str]
+    cols: list[int]
+    imu_frame: str
+
+
+def _connect(bag: _Bag, data: StandardTopics, which: tuple[bool, bool, bool]) -> None:
     joint_states, imu, pose = which
     bag.connect("/robot_description", "std_msgs/msg/String")
     if joint_states:
@@ -243,26 +297,51 @@ def _write_messages(bag: _Bag, data: StandardTopics, q: np.ndarray, v: np.ndarra
         bag.connect("/tf", "tf2_msgs/msg/TFMessage")
     if imu:
         bag.connect("/imu", "sensor_msgs/msg/Imu")
+    for foot in data.foot_wrench:
+        bag.connect(f"/{foot}/wrench", "geometry_msgs/msg/WrenchStamped")
+    for foot in data.contact_flags:
+        bag.connect(f"/{foot}/contact", "std_msgs/msg/Bool")
+
+
+def _write_feet(bag: _Bag, data: StandardTopics, k: int, stamp: int, received: int) -> None:
+    T = bag.store.types
+    V3 = T["geometry_msgs/msg/Vector3"]
+    for foot, (link, w) in data.foot_wrench.items():
+        wrench = T["geometry_msgs/msg/Wrench"](force=V3(x=w[k, 0], y=w[k, 1], z=w[k, 2]),
+                                               torque=V3(x=w[k, 3], y=w[k, 4], z=w[k, 5]))
+        bag.write(f"/{foot}/wrench", received, T["geometry_msgs/msg/WrenchStamped"](header=bag.header(stamp, link),
+                                                                                    wrench=wrench))
+    for foot, flags in data.contact_flags.items():
+        bag.write(f"/{foot}/contact", received, T["std_msgs/msg/Bool"](data=bool(flags[k])))
+
+
+def _write_messages(bag: _Bag, data: StandardTopics, sig: _Signals, pose_every: int,
+                    which: tuple[bool, bool, bool], time_offset_ns: int, stamps_ns: np.ndarray) -> None:
+    T = bag.store.types
+    joint_states, imu, pose = which
+    _connect(bag, data, which)
     t0 = int(data.t_ns[0]) + time_offset_ns
     bag.write("/robot_description", t0, T["std_msgs/msg/String"](data=data.urdf))
     V3, Quat = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
     empty = np.zeros(0)
     cov = np.zeros(9)
+    q, v, tau, gyro, acc, cols = sig.q, sig.v, sig.tau, sig.gyro, sig.acc, sig.cols
     for k in range(len(data.t_ns)):
         stamp = int(stamps_ns[k]) + time_offset_ns
         received = int(data.t_ns[k]) + time_offset_ns + RECEIVE_LATENCY_NS
-        if keep[k] and joint_states:
+        if sig.keep[k] and joint_states:
             bag.write("/joint_states", received, T["sensor_msgs/msg/JointState"](
-                header=bag.header(stamp, ""), name=names, position=q[k, 7:][cols].copy(),
+                header=bag.header(stamp, ""), name=sig.names, position=q[k, 7:][cols].copy(),
                 velocity=v[k, 6:][cols].copy(), effort=tau[k][cols].copy() if tau is not None else empty))
-        if keep[k] and imu:
-            x, y, z, w = imu_quat[k]
+        if sig.keep[k] and imu:
+            x, y, z, w = sig.imu_quat[k]
             bag.write("/imu", received, T["sensor_msgs/msg/Imu"](
-                header=bag.header(stamp, data.base_link), orientation=Quat(x=x, y=y, z=z, w=w),
+                header=bag.header(stamp, sig.imu_frame), orientation=Quat(x=x, y=y, z=z, w=w),
                 orientation_covariance=cov, angular_velocity=V3(x=gyro[k, 0], y=gyro[k, 1], z=gyro[k, 2]),
-                angular_velocity_covariance=cov,
-                linear_acceleration=V3(x=proper_acc[k, 0], y=proper_acc[k, 1], z=proper_acc[k, 2]),
+                angular_velocity_covariance=cov, linear_acceleration=V3(x=acc[k, 0], y=acc[k, 1], z=acc[k, 2]),
                 linear_acceleration_covariance=cov))
+        if sig.keep[k]:
+            _write_feet(bag, data, k, stamp, received)
         if pose and k % pose_every == 0:
             x, y, z, w = q[k, 3:7]
             tf = T["geometry_msgs/msg/TransformStamped"](

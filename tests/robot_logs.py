@@ -4,13 +4,14 @@ truth of the fbid log it came from."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from pipeline import open_log
+from sims.ros_export import StandardTopics
 
 #: A foot touches the ground in the truth when one of its points pushes harder than this (the replay's
 #: ``--contacts truth`` rule).
@@ -90,3 +91,37 @@ def moment_rms_fraction(fbid_log: Path, table: pd.DataFrame, feet: Sequence[str]
         scale.append(float(np.max(np.linalg.norm(arm[0, :, :2], axis=1))))
     weight = model.total_mass_kg * 9.81
     return float(np.sqrt(np.mean(np.stack(errors) ** 2)) / (weight * max(scale)))
+
+
+def with_foot_sensors(fbid_log: Path, data: StandardTopics, wrench_feet: Sequence[str] = (),
+                      flag_feet: Sequence[str] = ()) -> StandardTopics:
+    """``data`` (the standard topics of ``fbid_log``) with a force/torque sensor on each foot of ``wrench_feet``
+    (the truth's force on the foot and its moment about the foot link's origin, in the link's axes) and a contact
+    flag on each foot of ``flag_feet`` (the truth's contact, :data:`TRUTH_CONTACT_N`)."""
+    with open_log(fbid_log) as r:
+        truth = r.read_truth()
+        points = list(r.header.truth_point_names)
+        spec = r.header.robot_spec
+    assert np.array_equal(truth.t_ns, data.t_ns), "a truth message per control frame"
+    model = spec.model()
+    pm = model.model
+    import pinocchio as pin
+
+    pdata = pm.createData()
+    wrenches, flags = {}, {}
+    for foot in wrench_feet:
+        link = spec.foot_frames[foot].link
+        fid = pm.getFrameId(link, pin.FrameType.BODY)
+        sel = [points.index(p) for p in spec.feet[foot]]
+        w = np.empty((len(data.t_ns), 6))
+        for k, q in enumerate(data.q):
+            pin.framesForwardKinematics(pm, pdata, q)
+            X = pdata.oMf[fid]
+            f = truth.force[k, sel]
+            w[k, :3] = X.rotation.T @ f.sum(axis=0)
+            w[k, 3:] = X.rotation.T @ np.cross(truth.position[k, sel] - X.translation, f).sum(axis=0)
+        wrenches[foot] = (link, w)
+    for foot in flag_feet:
+        sel = [points.index(p) for p in spec.feet[foot]]
+        flags[foot] = (truth.in_contact[:, sel] & (truth.force[:, sel, 2] > TRUTH_CONTACT_N)).any(axis=1)
+    return replace(data, foot_wrench=wrenches, contact_flags=flags)

@@ -21,7 +21,7 @@ from ..errors import FbidError, InputError, LogDamageWarning
 from ..io.ros.roles import parse_topic_overrides
 from ..replay.config import ReplayConfig
 from ..robot.urdf import FootSpec
-from ..state.estimate import CONTACT_DETECTION, StateOptions
+from ..state.estimate import BASE_ACCELERATION, CONTACT_DETECTION, StateOptions
 from ..state.source import SOURCES, RobotLogOptions
 
 __all__ = [
@@ -171,6 +171,9 @@ def replay_options() -> argparse.ArgumentParser:
                    help="contact flags by time (t_s or t_ns, one 0/1 column per foot)")
     r.add_argument("--cutoff-hz", type=float, default=20.0, metavar="HZ",
                    help="bandwidth of the zero-phase smoothing differentiator (default 20)")
+    r.add_argument("--base-acceleration", choices=BASE_ACCELERATION, default="auto",
+                   help="the base's linear acceleration: auto (the IMU's accelerometer when it reads gravity, else "
+                   "the derivative), accelerometer, or derivative (of the base velocity)")
     r.add_argument("--resample-hz", type=float, default=None, metavar="HZ",
                    help="frames on a fixed-rate grid instead of the joint-state stamps")
     return p
@@ -195,7 +198,8 @@ def robot_log_options(args: argparse.Namespace) -> RobotLogOptions:
         source=args.source, profile=args.profile, urdf=args.urdf,
         feet=tuple(FootSpec.parse(f) for f in args.feet or ()), lock=_pairs("--lock", args.lock),
         topics=parse_topic_overrides(args.topic or ()),
-        state=StateOptions(cutoff_hz=args.cutoff_hz, contact_detection=args.contact_detection),
+        state=StateOptions(cutoff_hz=args.cutoff_hz, contact_detection=args.contact_detection,
+                           base_acceleration=args.base_acceleration),
         contacts_file=args.contacts_file, resample_hz=args.resample_hz,
     )
 

@@ -205,7 +205,8 @@ def format_summary(s: Mapping[str, Any]) -> str:
         base = rl["base"]
         contacts = ", ".join(f"{f} {src}" for f, src in rl["contacts"].items())
         lines.append(f"  robot log ({rl['format']}): base orientation from the {base['orientation']}, velocity from "
-                     f"the {base['linear_velocity']}; contacts: {contacts}")
+                     f"the {base['linear_velocity']}, acceleration from the {base.get('linear_acceleration', 'n/a')}; "
+                     f"contacts: {contacts}")
         if rl["locked_joints"]:
             lines.append(f"  locked joints (not in the log): {', '.join(rl['locked_joints'])}")
     if s.get("log_damage"):

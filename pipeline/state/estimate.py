@@ -41,9 +41,10 @@ from ..robot.urdf import FootSpec
 from .contacts import ContactThresholds, force_contacts, kinematic_contacts, switch_events
 from .differentiate import base_motion_from_poses, cutoff_constant, local_polynomial_derivatives
 
-__all__ = ["CONTACT_DETECTION", "StateEstimator", "StateOptions"]
+__all__ = ["BASE_ACCELERATION", "CONTACT_DETECTION", "StateEstimator", "StateOptions"]
 
 CONTACT_DETECTION = ("auto", "flags", "force", "dynamics", "kinematic")
+BASE_ACCELERATION = ("auto", "accelerometer", "derivative")
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _GRAVITY = 9.81
 
@@ -52,12 +53,15 @@ _GRAVITY = 9.81
 class StateOptions:
     """How to estimate: ``cutoff_hz`` (-3 dB of the smoothing, the window follows) and ``degree`` of the local
     polynomial; ``contact_detection``: ``auto`` (per foot, the first the log allows: its contact flags, its force
-    sensor, the kinematics), or one of them for every foot; ``thresholds`` of the detection."""
+    sensor, the kinematics), or one of them for every foot; ``thresholds`` of the detection; ``base_acceleration``:
+    ``auto`` (the IMU's accelerometer where the log has one that reads gravity, else the derivative),
+    ``accelerometer`` or ``derivative`` (of the base velocity: of the poses, the twist or the leg odometry)."""
 
     cutoff_hz: float = 20.0
     degree: int = 3
     contact_detection: str = "auto"
     thresholds: ContactThresholds = field(default_factory=ContactThresholds)
+    base_acceleration: str = "auto"
 
     def __post_init__(self) -> None:
         if isinstance(self.cutoff_hz, bool) or not (isinstance(self.cutoff_hz, int | float)
@@ -68,6 +72,9 @@ class StateOptions:
         if self.contact_detection not in CONTACT_DETECTION:
             raise InputError(f"contact detection must be one of {', '.join(CONTACT_DETECTION)}, got "
                              f"{self.contact_detection!r}")
+        if self.base_acceleration not in BASE_ACCELERATION:
+            raise InputError(f"base acceleration must be one of {', '.join(BASE_ACCELERATION)}, got "
+                             f"{self.base_acceleration!r}")
 
     @property
     def half_width_s(self) -> float:
@@ -138,6 +145,7 @@ class StateEstimator:
         self.contact_source: dict[str, str] = {}
         self.velocity_source = ""
         self.angular_source = ""
+        self.acceleration_source = ""
 
     # ------------------------------------------------------------------ sources of each quantity
     def _choose(self, mf: MeasuredFrames) -> None:
@@ -157,6 +165,7 @@ class StateEstimator:
             self.velocity_source = f"derivative of the poses {pose.name}"
         else:
             self.velocity_source = "leg kinematics of the stance feet"
+        self.acceleration_source = self._acceleration_source(mf)
         mode = self.options.contact_detection
         for i, foot in enumerate(self.feet):
             flags = mf.contact_flags is not None and not np.isnan(mf.contact_flags[0, i])
@@ -181,6 +190,28 @@ class StateEstimator:
             self.contact_source[foot.name] = {"file": "contacts file", "kinematic": "kinematics",
                                               "dynamics": "forces from the joint efforts"}.get(
                 src, f"{src} {role.name if role else ''}".strip())
+
+    def _acceleration_source(self, mf: MeasuredFrames) -> str:
+        """The base linear acceleration's source: the IMU's accelerometer where it gives one that reads gravity
+        (``auto``, ``accelerometer``), else the smoothed derivative of the base velocity (``derivative``)."""
+        mode, imu = self.options.base_acceleration, self.setup.roles.get("imu")
+        if mode == "derivative":
+            return "derivative of the base velocity"
+        why = ""
+        if imu is None or mf.imu_acc is None:
+            why = "the log has no IMU"
+        else:
+            norm = float(np.nanmedian(np.linalg.norm(mf.imu_acc, axis=1))) if np.isfinite(mf.imu_acc).any() else 0.0
+            if not np.isfinite(mf.imu_acc).any():
+                why = f"{imu.name} gives no linear acceleration (linear_acceleration_covariance[0] = -1)"
+            elif not 0.5 * _GRAVITY < norm < 1.5 * _GRAVITY:
+                why = (f"{imu.name}'s linear acceleration does not read gravity (median |a| = {norm:.2f} m/s^2; "
+                       "REP 145 asks for the proper acceleration, gravity included)")
+            else:
+                return f"accelerometer {imu.name}"
+        if mode == "accelerometer":
+            raise LogFormatError(f"{self.ctx.source}: base acceleration 'accelerometer': {why}")
+        return f"derivative of the base velocity ({why})"
 
     def run(self, batches: Iterator[MeasuredFrames]) -> Iterator[FrameBatch]:
         """The frame batches (one per incoming batch once the lookahead is in; the rest at the end)."""
@@ -319,10 +350,12 @@ class StateEstimator:
             lin_acc = motion.linear_acc_mps2 if self.velocity_source.startswith("derivative") else None
             ang_acc = motion.angular_acc_radps2 if self.angular_source.startswith("derivative") else None
         t_a = t_s[: b.a_done]  # stage A is done for these frames
-        if lin_acc is None:
-            lin_acc = local_polynomial_derivatives(t_a, a["lin"], h, deg, (1,), at)[0]
         if ang_acc is None:
             ang_acc = local_polynomial_derivatives(t_a, a["omega"], h, deg, (1,), at)[0]
+        if self.acceleration_source.startswith("accelerometer"):
+            lin_acc = self._accelerometer(b, t_a, at, ang_acc)
+        elif lin_acc is None:
+            lin_acc = local_polynomial_derivatives(t_a, a["lin"], h, deg, (1,), at)[0]
         q = np.concatenate([a["pos"][b0:b1], a["quat"][b0:b1], m["q"][b0:b1]], axis=1)
         v = np.concatenate([a["lin"][b0:b1], a["omega"][b0:b1], a["vj"][b0:b1]], axis=1)
         qdd = np.concatenate([lin_acc, ang_acc, qdd_j], axis=1)
@@ -348,6 +381,22 @@ class StateEstimator:
         self._last_contacts = contacts[-1].copy()
         return FrameBatch(t_ns=t, q=q, v=v, tau=tau, contact_active=contacts, qdd=qdd)
 
+    def _accelerometer(self, b: _Buffer, t_a: np.ndarray, at: np.ndarray, ang_acc: np.ndarray) -> np.ndarray:
+        """``(F, 3)`` base linear acceleration (Pinocchio's ``vdot``, base frame) from the IMU's proper acceleration
+        ``f`` (REP 145, base axes) at ``r`` on the base (the IMU's origin in the base frame)::
+
+            vdot = f - R^T g - omega x v - omega x (omega x r) - omegadot x r
+
+        smoothed by the same local polynomial (order 0) as every other acceleration, so that all channels have the
+        same bandwidth (``omegadot``: the smoothed derivative of the angular velocity)."""
+        a, n = b.a, len(t_a)
+        r = np.asarray(self.setup.imu_offset_m)
+        omega = a["omega"][:n]
+        g_base = _rotate_inverse(a["quat"][:n], np.tile([0.0, 0.0, _GRAVITY], (n, 1)))
+        x = b.m["imu_acc"][:n] - g_base - np.cross(omega, a["lin"][:n]) - np.cross(omega, np.cross(omega, r))
+        smooth = local_polynomial_derivatives(t_a, x, self.h_s, self.options.degree, (0,), at)[0]
+        return smooth - np.cross(ang_acc, r)
+
     def _dynamic_normal_forces(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """``(F, n_feet)`` world-z force on each foot by eq 17 with every foot in contact and the measured torque:
         a foot in the air gets none (``M qdd + h - S^T tau`` lies in the span of the stance feet's rows)."""
@@ -372,7 +421,7 @@ class _Buffer:
     def append(self, mf: MeasuredFrames) -> None:
         self.t = np.concatenate([self.t, mf.t_ns])
         for name in ("q", "v", "tau", "base_position", "base_quat", "base_linear", "base_angular", "imu_quat",
-                     "imu_gyro", "wrench", "contact_flags"):
+                     "imu_gyro", "imu_acc", "wrench", "contact_flags"):
             x = getattr(mf, name)
             if x is not None:
                 self.m[name] = x if name not in self.m else np.concatenate([self.m[name], x])

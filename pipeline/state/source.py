@@ -66,6 +66,7 @@ class RobotLogOptions:
             "feet": [[f.name, f.frame, f.kind] for f in self.feet], "lock": dict(self.lock),
             "topics": dict(self.topics), "cutoff_hz": self.state.cutoff_hz, "degree": self.state.degree,
             "contact_detection": self.state.contact_detection, "thresholds": self.state.thresholds.__dict__,
+            "base_acceleration": self.state.base_acceleration,
             "contacts_file": None if self.contacts_file is None else str(self.contacts_file),
             "resample_hz": self.resample_hz,
         }
@@ -139,6 +140,10 @@ class RobotLogSource:
                 "orientation": "pose" if s.base == "pose" else "imu",
                 "linear_velocity": est.velocity_source,
                 "angular_velocity": est.angular_source,
+                "linear_acceleration": est.acceleration_source,
+                "imu_frame": s.imu_frame,
+                "imu_offset_m": list(s.imu_offset_m),
+                "imu_note": s.imu_note,
             },
             "contacts": dict(est.contact_source),
             "smoothing": {"cutoff_hz": est.options.cutoff_hz, "degree": est.options.degree,

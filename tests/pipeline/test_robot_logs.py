@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import functools
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pinocchio as pin
 import pytest
-from robot_logs import compare_with_truth
+from robot_logs import compare_with_truth, with_foot_sensors
 
 from pipeline.cli import main
 from pipeline.io.ros.layout import TopicDecoder
@@ -22,7 +23,8 @@ from pipeline.replay.sources import open_source
 from pipeline.robot.model import RobotModel
 from pipeline.robot.profile_file import load_profile_file
 from pipeline.robot.urdf import continuous_as_revolute, lock_joints
-from pipeline.state.contacts import hysteresis
+from pipeline.state.contacts import ContactThresholds, force_contacts, hysteresis
+from pipeline.state.estimate import StateOptions
 from pipeline.state.source import RobotLogOptions
 from sims.robots import ROBOTS_DIR
 from sims.ros_export import (
@@ -38,14 +40,18 @@ from sims.ros_export import (
 BIPED_PROFILE = ROBOTS_DIR / "biped.profile.toml"
 FEET = ("l_foot", "r_foot")
 EXT = {"ros2-mcap": ".mcap", "ros1": ".bag"}
-#: Joint measurement noise of the noisy copies (seeded): encoder-level positions, velocities, efforts.
-NOISE = ExportNoise(q_rad=2e-4, v_radps=0.02, tau_Nm=0.5, seed=1)
+#: An IMU's noise (seeded): accelerometer white noise and bias (a MEMS IMU, 100 ug/sqrt(Hz) at 500 Hz), gyro.
+IMU_NOISE = {"accel_mps2": 0.02, "accel_bias_mps2": 0.02, "gyro_radps": 0.002}
+#: The noise of the noisy copies (seeded): encoder-level joint positions, velocities, efforts; motion capture
+#: (0.5 mm, 2 mrad white); the IMU's.
+NOISE = ExportNoise(q_rad=2e-4, v_radps=0.02, tau_Nm=0.5, base_position_m=5e-4, base_rotation_rad=2e-3, **IMU_NOISE,
+                    seed=1)
 # Bounds: per-foot force error RMS over the frames, as a fraction of m g (589 N). Stepping is bounded by the
 # smoothing (20 Hz) of the accelerations at the controller's torque steps and by contact switches; the squat
 # (both feet down) by the ground's compliance.
 STEPPING_EST_BOUND, STEPPING_EQ6_BOUND = 0.03, 0.035  # measured 0.020, 0.024
 SQUAT_EST_BOUND = 0.001  # measured 0.0003
-NOISY_STEPPING_EST_BOUND, NOISY_SQUAT_EST_BOUND = 0.035, 0.02  # measured 0.023, 0.015
+NOISY_STEPPING_EST_BOUND, NOISY_SQUAT_EST_BOUND = 0.035, 0.02  # measured 0.023, 0.010
 CONTACT_AGREEMENT = 0.98  # the issue's: the contact set of 98% of the frames
 
 
@@ -115,8 +121,9 @@ def test_squat_copy_recovers_the_forces_and_the_applied_torques(logs, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("log, bound", [("stepping", NOISY_STEPPING_EST_BOUND), ("squat", NOISY_SQUAT_EST_BOUND)])
 def test_noisy_copies_stay_within_the_noisy_bounds(logs, tmp_path, log, bound):
-    """Seeded noise on the joint positions (2e-4 rad), velocities (0.02 rad/s) and efforts (0.5 N m), uneven
-    stamps: the contact set on >= 98% of the frames, the force error within the noisy bound."""
+    """Seeded noise on the joint positions (2e-4 rad), velocities (0.02 rad/s) and efforts (0.5 N m), on the
+    motion-capture pose (0.5 mm, 2 mrad) and the IMU (accelerometer 0.02 m/s^2 white and bias, gyro 0.002 rad/s),
+    uneven stamps: the contact set on >= 98% of the frames, the force error within the noisy bound."""
     path = export_fbid_log(logs[log], tmp_path / f"{log}.mcap", "ros2-mcap", noise=NOISE, pose_every=2,
                            drop_fraction=0.05)
     table, _ = _replay(path, tmp_path / log)
@@ -170,6 +177,114 @@ def test_cli_replay_writes_table_summary_and_recording(stepping_copies, tmp_path
                  "--summary", f"{out}.json", "--rrd", f"{out}.rrd"])
     assert code == 0
     assert all(Path(f"{out}{s}").is_file() for s in (".parquet", ".json", ".rrd"))
+
+
+# ------------------------------------------------------------------------------------------------ other sources
+MOCAP_NOISE = ExportNoise(base_position_m=5e-4, **IMU_NOISE, seed=2)
+MOCAP_SQUAT_EST_BOUND = 0.01  # measured 0.0036 with the accelerometer; 0.12 from the poses' second derivative
+
+
+def _copy(log: Path, path: Path, data: StandardTopics | None = None, **options: object) -> Path:
+    fmt = "ros1" if path.suffix == ".bag" else "ros2-mcap"
+    return write_standard_log(path, data or standard_topics_of_log(log), fmt, **options)  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_foot_sensor_topics_give_the_contacts(logs, tmp_path):
+    """A force/torque sensor on the left foot (WrenchStamped, the link's axes) and a contact flag on the right
+    (Bool): each foot's contacts come from its topic (threshold with hysteresis on the sensor's normal force in the
+    world; the flag as is), the right foot's are the truth's on every frame, and the forces stay within bounds."""
+    data = with_foot_sensors(logs["stepping"], standard_topics_of_log(logs["stepping"]), ["l_foot"], ["r_foot"])
+    table, summary = _replay(_copy(logs["stepping"], tmp_path / "sensors.bag", data, drop_fraction=0.02),
+                             tmp_path / "sensors")
+    assert summary["robot_log"]["contacts"] == {"l_foot": "force /l_foot/wrench", "r_foot": "flags /r_foot/contact"}
+    c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+    assert c.agreement >= CONTACT_AGREEMENT, c.agreement
+    right = compare_with_truth(logs["stepping"], table, ["r_foot"], EPOCH_NS)
+    assert right.agreement == 1.0
+    assert c.rms_fraction("est") <= STEPPING_EST_BOUND, c.rms_fraction("est")
+
+
+def test_force_contacts_switch_with_hysteresis():
+    """A normal force ramping up and down through the thresholds (2 % and 0.8 % of m g): touch-down above 2 %,
+    lift-off below 0.8 %, the state kept in between; a foot without a sensor (NaN) never touches."""
+    weight = 500.0
+    f = np.array([0.0, 5.0, 9.0, 11.0, 6.0, 4.5, 3.9, 6.0, 9.9, 10.1, np.nan])[:, None]
+    states = force_contacts(f, weight, np.array([False]), ContactThresholds())[:, 0]
+    np.testing.assert_array_equal(states, [0, 0, 0, 1, 1, 1, 0, 0, 0, 1, 0])
+
+
+@pytest.mark.slow
+def test_imu_only_base_from_the_leg_kinematics(logs, tmp_path):
+    """No base pose, only the IMU: orientation and gyro from it, the linear velocity from the stance feet's leg
+    kinematics, the acceleration from its accelerometer; the squat's forces within 0.5 % of m g."""
+    table, summary = _replay(_copy(logs["squat"], tmp_path / "imu_only.bag", pose=False), tmp_path / "imu_only")
+    base = summary["robot_log"]["base"]
+    assert base == {**base, "orientation": "imu", "linear_velocity": "leg kinematics of the stance feet",
+                    "angular_velocity": "gyro /imu", "linear_acceleration": "accelerometer /imu"}
+    c = compare_with_truth(logs["squat"], table, FEET, EPOCH_NS)
+    assert c.agreement == 1.0
+    assert c.rms_fraction("est") <= 5 * SQUAT_EST_BOUND, c.rms_fraction("est")
+
+
+@pytest.mark.slow
+def test_resampled_frames_on_a_fixed_grid(stepping_copies, logs, tmp_path):
+    """``resample_hz=250`` on the copy with dropped frames: frames every 4 ms exactly, the joint states
+    interpolated onto them, the contacts and forces within the stepping bounds."""
+    path = stepping_copies["ros1"][0]
+    table, _ = _replay(path, tmp_path / "resampled", resample_hz=250.0)
+    assert set(np.diff(table["t_ns"].to_numpy())) == {4_000_000}
+    assert len(table) >= 0.99 * 3.0 * 250
+    c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+    assert c.agreement >= CONTACT_AGREEMENT, c.agreement
+    assert c.rms_fraction("est") <= STEPPING_EST_BOUND, c.rms_fraction("est")
+
+
+@pytest.mark.slow
+def test_motion_capture_noise_is_carried_by_the_accelerometer(logs, tmp_path):
+    """0.5 mm white noise on the motion-capture position (and a realistic IMU's noise): with the accelerometer
+    (``auto``) the squat's forces stay within 1 % of m g; the second derivative of the poses (``derivative``) is ten
+    times worse, the reason the accelerometer is the default."""
+    path = _copy(logs["squat"], tmp_path / "mocap.bag", noise=MOCAP_NOISE)
+    errors = {}
+    for mode in ("auto", "derivative"):
+        table, summary = _replay(path, tmp_path / mode, state=StateOptions(base_acceleration=mode))
+        errors[mode] = compare_with_truth(logs["squat"], table, FEET, EPOCH_NS).rms_fraction("est")
+        expected = "accelerometer /imu" if mode == "auto" else "derivative of the base velocity"
+        assert summary["robot_log"]["base"]["linear_acceleration"] == expected
+    assert errors["auto"] <= MOCAP_SQUAT_EST_BOUND, errors
+    assert errors["derivative"] >= 10 * errors["auto"], errors
+
+
+def _with_imu_link(xml: str, xyz: str) -> str:
+    return xml.replace("</robot>", f"""<link name="imu_link"/>
+  <joint name="imu_joint" type="fixed"><parent link="pelvis"/><child link="imu_link"/>
+    <origin xyz="{xyz}" rpy="3.14159265359 0 1.57079632679"/></joint>
+</robot>""")
+
+
+@pytest.mark.slow
+def test_imu_on_a_link_fixed_to_the_base(logs, tmp_path, biped_spec):
+    """An IMU mounted 0.62 m off the pelvis and rotated (a fixed link of the URDF), on the stepping log: its
+    readings are carried to the base (axes; the lever arm's omegadot x r + omega x (omega x r) out of the
+    accelerometer) and the contacts and forces are within the stepping bounds; a URDF that puts the IMU at the
+    pelvis origin (the lever arm ignored) gets them wrong."""
+    urdf = _with_imu_link(biped_spec.urdf_xml, "0.3 -0.2 0.5")
+    data = replace(standard_topics_of_log(logs["stepping"]), urdf=urdf)
+    path = _copy(logs["stepping"], tmp_path / "imu_link.bag", data, imu_frame="imu_link")
+    results = {}
+    for label, xml in (("mounted", urdf), ("no lever arm", _with_imu_link(biped_spec.urdf_xml, "0 0 0"))):
+        (tmp_path / "imu.urdf").write_text(xml)
+        table, summary = _replay(path, tmp_path / "imu_link", urdf=tmp_path / "imu.urdf")
+        results[label] = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+        if label == "mounted":
+            base = summary["robot_log"]["base"]
+            assert base["imu_frame"] == "imu_link" and base["imu_offset_m"] == pytest.approx([0.3, -0.2, 0.5])
+    c = results["mounted"]
+    assert c.agreement >= CONTACT_AGREEMENT and c.rms_fraction("est") <= STEPPING_EST_BOUND, (c.agreement,
+                                                                                             c.rms_fraction("est"))
+    wrong = results["no lever arm"]
+    assert wrong.agreement < CONTACT_AGREEMENT and wrong.rms_fraction("est") > 2 * STEPPING_EST_BOUND
 
 
 # ------------------------------------------------------------------------------------------------ bad input

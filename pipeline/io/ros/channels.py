@@ -7,6 +7,7 @@ from the message headers, the log time where a header stamp is zero; values as f
     base_pose      position (B, 3) m, quat (B, 4) xyzw      of the base link in the pose's parent frame
     base_twist     linear (B, 3), angular (B, 3)            in the twist's frame (``frame`` attribute)
     imu            quat (B, 4), gyro (B, 3) rad/s, acc (B, 3) m/s^2 (proper acceleration), in the IMU's frame
+                   (NaN where its covariance's first element is -1: REP 145's "not given")
     wrench         force (B, 3) N, torque (B, 3) N m        in the sensor's frame
     contact        flag (B,)                                 1.0 / 0.0
 
@@ -148,7 +149,9 @@ def _imu(groups: list[Group], log_t: np.ndarray) -> Samples:
         a = g.arrays
         quat = _vec(a, "orientation.", _XYZW)
         quat[a["orientation_covariance"][:, 0] == -1.0] = np.nan  # REP 145: no orientation given
-        vals = {"quat": quat, "gyro": _vec(a, "angular_velocity.", _XYZ), "acc": _vec(a, "linear_acceleration.", _XYZ)}
+        acc = _vec(a, "linear_acceleration.", _XYZ)
+        acc[a["linear_acceleration_covariance"][:, 0] == -1.0] = np.nan  # REP 145: no linear acceleration given
+        vals = {"quat": quat, "gyro": _vec(a, "angular_velocity.", _XYZ), "acc": acc}
         parts.append((g.index, _stamp(a, "header.", log_t[g.index]), vals))
         frame = g.first.header.frame_id
     return _concat(parts, {"quat": 4, "gyro": 3, "acc": 3}, frame)

@@ -95,6 +95,9 @@ class RosLogSetup:
     has_effort: bool
     base: str  # "pose" or "imu"
     frames: Mapping[str, str] = field(default_factory=dict)  # role -> the frame its values are in
+    imu_frame: str = ""  # the first IMU message's header.frame_id
+    imu_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # its origin in the base frame (a link on the base)
+    imu_note: str = ""  # how the IMU's frame was read, where it is not the base link or a link on it
 
 
 def _rigid(model: RobotModel, frame: str) -> pin.SE3 | None:
@@ -187,6 +190,7 @@ class RosLog:
         self.feet = tuple(feet)
         self.resample_hz = resample_hz
         roles = self._check_pose(roles, info)
+        roles, imu_frame, imu_offset, imu_note = self._imu_mounting(roles, info)
         has_v = len(first.velocity) == len(names)
         has_tau = len(first.effort) == len(names)
         base = "pose" if roles.get(Role.BASE_POSE) is not None else "imu"
@@ -196,7 +200,8 @@ class RosLog:
                                       f"the log has {self._topic_list()}")
         self.roles = roles
         self.setup = RosLogSetup(self.bag.kind, roles, urdf_source, names, locked, tuple(continuous), len(removed),
-                                 has_v, has_tau, base)
+                                 has_v, has_tau, base, imu_frame=imu_frame, imu_offset_m=imu_offset,
+                                 imu_note=imu_note)
         profile = RobotProfile.from_spec(spec, model, friction_coefficient=mu).with_overrides(
             effort_limit_Nm=effort, velocity_limit_radps=velocity, source="robot profile")
         dt = self._median_dt(js.name)
@@ -206,6 +211,31 @@ class RosLog:
             scenario=f"{self.bag.kind} log", controller="", control_dt_ns=dt, friction_coefficient=mu,
             profile=profile,
         )
+
+    def _imu_mounting(self, roles: RoleMap, info: UrdfInfo) -> tuple[RoleMap, str, tuple[float, float, float], str]:
+        """The IMU's frame (its first message's ``header.frame_id``) and, for a link rigidly attached to the base,
+        its origin in the base frame (the accelerometer's lever arm). An IMU on a link that moves relative to the
+        base (a torso's) does not measure the base: with a base pose it is left out (said in the note), without one
+        it is a :class:`LogFormatError`. A frame that is no link of the URDF is read as the base frame (the note
+        says so)."""
+        imu = roles.get(Role.IMU)
+        if imu is None or not imu.count:
+            return roles, "", (0.0, 0.0, 0.0), ""
+        frame = str(self._first(imu.name)[1].header.frame_id).strip("/")
+        X = _rigid(self.model, frame)
+        if X is not None:
+            return roles, frame, tuple(float(x) for x in X.translation), ""  # type: ignore[return-value]
+        if frame in info.links and frame != info.root_link:
+            if roles.get(Role.BASE_POSE) is None:
+                raise LogFormatError(f"{self.source}: {imu.name} is in frame {frame!r}, a link that moves relative to "
+                                     f"the base link {info.root_link!r}, and the log has no base pose: the base "
+                                     "orientation is unknown (fbid reads an IMU on the base)")
+            chosen = {k: v for k, v in roles.chosen.items() if k != Role.IMU}
+            return (RoleMap(chosen, roles.candidates), frame, (0.0, 0.0, 0.0),
+                    f"{imu.name} left out: its frame {frame!r} moves relative to the base link {info.root_link!r}")
+        what = "has no frame_id" if not frame else f"is in frame {frame!r}, no link of the URDF"
+        note = "" if frame == info.root_link else f"{imu.name} {what}: read as the base link {info.root_link!r}"
+        return roles, frame, (0.0, 0.0, 0.0), note
 
     def _median_dt(self, topic: str) -> int | None:
         stamps = []
