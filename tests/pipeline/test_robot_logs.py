@@ -50,6 +50,9 @@ NOISE = ExportNoise(q_rad=2e-4, v_radps=0.02, tau_Nm=0.5, base_position_m=5e-4, 
 # smoothing (20 Hz) of the accelerations at the controller's torque steps and by contact switches; the squat
 # (both feet down) by the ground's compliance.
 STEPPING_EST_BOUND, STEPPING_EQ6_BOUND = 0.03, 0.035  # measured 0.020, 0.024
+# The stepping's model residual (RMS, the worst joint): the smoothing of the accelerations across the lift-off and
+# the touch-down (0.3 N m further than 50 ms from them); tau - tau_id is 8.8 N m, the internal force.
+STEPPING_MODEL_RESIDUAL_NM = 3.0  # measured 2.1
 SQUAT_EST_BOUND = 0.001  # measured 0.0003
 NOISY_STEPPING_EST_BOUND, NOISY_SQUAT_EST_BOUND = 0.035, 0.02  # measured 0.023, 0.010
 CONTACT_AGREEMENT = 0.98  # the issue's: the contact set of 98% of the frames
@@ -70,36 +73,60 @@ def logs(short_log):
 @pytest.fixture(scope="module")
 def stepping_copies(logs, tmp_path_factory):
     """The stepping log as a robot's log in every format (pose at 250 Hz, 2% of the joint-state frames dropped:
-    uneven stamps), each replayed: ``{format: (path, table, summary)}``."""
+    uneven stamps): ``{format: path}``."""
     root = tmp_path_factory.mktemp("stepping_copies")
-    out = {}
-    for fmt in FORMATS:
-        path = export_fbid_log(logs["stepping"], root / f"stepping_{fmt}{EXT.get(fmt, '')}", fmt, pose_every=2,
-                               drop_fraction=0.02)
-        out[fmt] = (path, *_replay(path, root / f"replay_{fmt}"))
-    return out
+    return {fmt: export_fbid_log(logs["stepping"], root / f"stepping_{fmt}{EXT.get(fmt, '')}", fmt, pose_every=2,
+                                 drop_fraction=0.02) for fmt in FORMATS}
+
+
+@pytest.fixture(scope="module")
+def stepping_replay(stepping_copies, tmp_path_factory):
+    """The ROS 1 copy replayed: ``(table, summary)``."""
+    return _replay(stepping_copies["ros1"], tmp_path_factory.mktemp("stepping_replay") / "ros1")
+
+
+def _decoded(path: Path) -> dict[str, np.ndarray]:
+    """Every array the source decodes from ``path`` (the frames, before any estimation), concatenated."""
+    with open_source(path, RobotLogOptions(profile=BIPED_PROFILE)) as src:
+        parts = list(src.log.batches(4096))  # type: ignore[attr-defined]
+    names = [n for n in parts[0].__dataclass_fields__ if getattr(parts[0], n) is not None]
+    return {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
+
+
+def test_every_format_decodes_to_the_same_frames(stepping_copies):
+    """The four formats of the same copy (ROS 2 MCAP file, rosbag2 sqlite3 and mcap folders, ROS 1 bag) decode to
+    the same frames bit for bit: the same stamps, joints, pose, IMU (and so, the replay being a function of them,
+    the same table)."""
+    ref = _decoded(stepping_copies["ros1"])
+    assert set(ref) >= {"t_ns", "q", "v", "tau", "base_position", "base_quat", "imu_quat", "imu_gyro", "imu_acc"}
+    for fmt in FORMATS[:-1]:
+        other = _decoded(stepping_copies[fmt])
+        assert set(other) == set(ref), fmt
+        for name, values in ref.items():
+            np.testing.assert_array_equal(other[name], values, err_msg=f"{fmt}: {name}")
 
 
 @pytest.mark.slow
-def test_stepping_copies_find_the_contacts_and_forces_in_every_format(logs, stepping_copies):
-    """Each format's copy of the stepping log (standard topics only: /joint_states with efforts, /tf, /imu,
-    /robot_description) gives the truth's contact set on >= 98% of the frames and the per-foot forces within the
-    stated bounds; all four formats give the same table, bit for bit (one decoding of the same numbers)."""
-    first = None
-    for fmt, (_, table, summary) in stepping_copies.items():
-        c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
-        assert c.agreement >= CONTACT_AGREEMENT, (fmt, c.agreement)
-        assert c.rms_fraction("est") <= STEPPING_EST_BOUND, (fmt, c.rms_fraction("est"))
-        assert c.rms_fraction("eq6") <= STEPPING_EQ6_BOUND, (fmt, c.rms_fraction("eq6"))
-        rl = summary["robot_log"]
-        assert rl["contacts"] == {f: "forces from the joint efforts" for f in FEET}
-        assert rl["base"]["linear_velocity"] == "derivative of the poses /tf"
-        assert rl["base"]["angular_velocity"] == "gyro /imu"
-        assert summary["log_events"]["contact_switch"] >= 2  # the lift-off and the touch-down
-        if first is None:
-            first = table
-        else:
-            pd.testing.assert_frame_equal(table, first)
+def test_stepping_copy_finds_the_contacts_forces_and_residuals(logs, stepping_replay):
+    """The stepping log's copy (standard topics only: /joint_states with efforts, /tf, /imu, /robot_description)
+    gives the truth's contact set on >= 98% of the frames and the per-foot forces within the stated bounds. Its
+    measured torques differ from the least-norm ID torques mostly by the internal force between the feet in double
+    support: the model residual (what no consistent torque explains) is a fraction of ``tau - tau_id``."""
+    table, summary = stepping_replay
+    c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+    assert c.agreement >= CONTACT_AGREEMENT, c.agreement
+    assert c.rms_fraction("est") <= STEPPING_EST_BOUND, c.rms_fraction("est")
+    assert c.rms_fraction("eq6") <= STEPPING_EQ6_BOUND, c.rms_fraction("eq6")
+    rl = summary["robot_log"]
+    assert rl["contacts"] == {f: "forces from the joint efforts" for f in FEET}
+    assert rl["base"]["linear_velocity"] == "derivative of the poses /tf"
+    assert rl["base"]["angular_velocity"] == "gyro /imu"
+    assert rl["base"]["linear_acceleration"] == "accelerometer /imu"
+    assert summary["log_events"]["contact_switch"] >= 2  # the lift-off and the touch-down
+    model = max(summary["tau_model_residual_rms_Nm"].values())
+    assert model <= STEPPING_MODEL_RESIDUAL_NM, model
+    assert max(summary["tau_residual_rms_Nm"].values()) >= 3 * model
+    assert max(summary["tau_internal_rms_Nm"].values()) >= 3 * model
 
 
 @pytest.mark.slow
@@ -132,10 +159,21 @@ def test_noisy_copies_stay_within_the_noisy_bounds(logs, tmp_path, log, bound):
     assert c.rms_fraction("est") <= bound, c.rms_fraction("est")
 
 
-def test_batches_of_any_size_give_the_same_replay(stepping_copies):
+
+def _part(data: StandardTopics, t0_s: float, t1_s: float) -> StandardTopics:
+    """The frames of ``data`` from ``t0_s`` to ``t1_s`` (s after its first)."""
+    t = (data.t_ns - data.t_ns[0]) * 1e-9
+    keep = (t >= t0_s) & (t <= t1_s)
+    return replace(data, t_ns=data.t_ns[keep], q=data.q[keep], v=data.v[keep],
+                   tau=None if data.tau is None else data.tau[keep])
+
+
+def test_batches_of_any_size_give_the_same_replay(logs, tmp_path):
     """Streamed 97 frames at a time or 4096, the estimated state and every result are the same numbers (the
-    derivatives take their neighbours as context, from one time origin)."""
-    path = stepping_copies["ros1"][0]
+    derivatives take their neighbours as context, from one time origin): 1.2 s of the stepping around the lift-off,
+    2 % of the frames dropped."""
+    path = write_standard_log(tmp_path / "part.bag", _part(standard_topics_of_log(logs["stepping"]), 1.2, 2.4),
+                              "ros1", pose_every=2, drop_fraction=0.02)
     tables = []
     for frames in (97, 4096):
         config = ReplayConfig(batch_frames=frames, robot=RobotLogOptions(profile=BIPED_PROFILE))
@@ -157,7 +195,7 @@ def test_fbid_log_read_by_its_standard_topics(logs, tmp_path):
 
 def test_inspect_names_roles_rates_and_what_is_missing(stepping_copies, capsys):
     """``fbid inspect`` on a rosbag2 folder: the role of each topic, its rate and jitter, the missing roles."""
-    path = stepping_copies["rosbag2-sqlite3"][0]
+    path = stepping_copies["rosbag2-sqlite3"]
     assert main(["inspect", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["roles"]["joint_states"]["topic"] == "/joint_states"
@@ -168,10 +206,11 @@ def test_inspect_names_roles_rates_and_what_is_missing(stepping_copies, capsys):
     assert "missing: base_twist" in capsys.readouterr().out
 
 
-def test_cli_replay_writes_table_summary_and_recording(stepping_copies, tmp_path, capsys):
-    """``fbid replay`` on a ROS 1 bag with a profile writes the table, the summary and the .rrd, and says what
-    it used."""
-    path = stepping_copies["ros1"][0]
+def test_cli_replay_writes_table_summary_and_recording(logs, tmp_path, capsys):
+    """``fbid replay`` on a ROS 1 bag (0.6 s of the stepping) with a profile writes the table, the summary and the
+    .rrd."""
+    path = write_standard_log(tmp_path / "head.bag", _part(standard_topics_of_log(logs["stepping"]), 0.0, 0.6),
+                              "ros1")
     out = tmp_path / "r"
     code = main(["replay", str(path), "--profile", str(BIPED_PROFILE), "--quiet", "--table", f"{out}.parquet",
                  "--summary", f"{out}.json", "--rrd", f"{out}.rrd"])
@@ -231,7 +270,7 @@ def test_imu_only_base_from_the_leg_kinematics(logs, tmp_path):
 def test_resampled_frames_on_a_fixed_grid(stepping_copies, logs, tmp_path):
     """``resample_hz=250`` on the copy with dropped frames: frames every 4 ms exactly, the joint states
     interpolated onto them, the contacts and forces within the stepping bounds."""
-    path = stepping_copies["ros1"][0]
+    path = stepping_copies["ros1"]
     table, _ = _replay(path, tmp_path / "resampled", resample_hz=250.0)
     assert set(np.diff(table["t_ns"].to_numpy())) == {4_000_000}
     assert len(table) >= 0.99 * 3.0 * 250
