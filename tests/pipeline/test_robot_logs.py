@@ -53,8 +53,8 @@ STEPPING_EST_BOUND, STEPPING_EQ6_BOUND = 0.03, 0.035  # measured 0.020, 0.024
 # The stepping's model residual (RMS, the worst joint): the smoothing of the accelerations across the lift-off and
 # the touch-down (0.3 N m further than 50 ms from them); tau - tau_id is 8.8 N m, the internal force.
 STEPPING_MODEL_RESIDUAL_NM = 3.0  # measured 2.1
-SQUAT_EST_BOUND = 0.001  # measured 0.0003
-NOISY_STEPPING_EST_BOUND, NOISY_SQUAT_EST_BOUND = 0.035, 0.02  # measured 0.023, 0.010
+SQUAT_EST_BOUND = 0.001  # measured 0.0005 (0.0003 with --base-acceleration derivative)
+NOISY_STEPPING_EST_BOUND, NOISY_SQUAT_EST_BOUND = 0.035, 0.02  # measured 0.024, 0.016
 CONTACT_AGREEMENT = 0.98  # the issue's: the contact set of 98% of the frames
 
 

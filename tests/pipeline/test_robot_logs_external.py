@@ -28,8 +28,8 @@ CONTACT_AGREEMENT = 0.98
 # the ground, so the error is the smoothing (20 Hz) of the accelerations and the ground's compliance (the soles
 # roll a few mm/s on the 2 mm-deep penalty ground, which eq 15-17's rigid contact does not model).
 SOLO_EST_BOUND = 0.01  # measured 0.0034 (est), 0.0033 (eq6)
-TALOS_EST_BOUND = 0.01  # measured 0.0025 (est), 0.0028 (eq6)
-TALOS_MOMENT_BOUND = 0.02  # sole moments, fraction of m g x 0.119 m (the sole corner's distance); measured 0.003
+TALOS_EST_BOUND = 0.01  # measured 0.0036 (est), 0.0028 (eq6)
+TALOS_MOMENT_BOUND = 0.02  # sole moments as a fraction of m g x 0.119 m (the sole corner's distance); measured 0.005
 # The model residual (the part of the applied torque no dynamics-consistent torque has; the ideal model leaves the
 # smoothing and the compliance): RMS per joint, N m.
 SOLO_MODEL_RESIDUAL_NM = 0.01  # measured 0.0022 (torques of 0.1-1 N m)
