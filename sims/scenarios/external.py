@@ -38,30 +38,25 @@ class Sway(PlannedSource):
         return {"motion": "sway", **asdict(self.sway)}
 
 
+def _sway(name: str, robot: str, description: str, amplitude_m: tuple[float, float, float],
+          freq_hz: tuple[float, float, float], **fields: Any) -> Scenario:
+    """A 4 s PD + feedforward sway of ``robot`` (the other :class:`Scenario` fields as given)."""
+    return Scenario(name=name, robot=robot, description=description, duration_s=4.0, controllers=("pdff",),
+                    motion=Sway(BaseSway(amplitude_m=amplitude_m, freq_hz=freq_hz)), **fields)
+
+
 EXTERNAL_SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in [
-        Scenario(
-            name="solo12_sway",
-            robot="solo12",
-            description="Solo 12 (example-robot-data) standing on its point feet, the base swaying and bobbing",
-            duration_s=4.0,
-            controllers=("pdff",),
-            motion=Sway(BaseSway(amplitude_m=(0.01, 0.02, 0.015), freq_hz=(0.5, 0.5, 1.0))),
-            gain_omega_rad_s=100.0,  # light legs: the zero-order-hold caps bind (as for our quadruped)
-            gain_kp_cap=0.25,
-            contact_mode="point",
-        ),
-        Scenario(
-            name="talos_squat",
-            robot="talos_reduced",
-            description="Talos (example-robot-data) on its flat feet, arms locked, the base swaying and squatting",
-            duration_s=4.0,
-            controllers=("pdff",),
-            motion=Sway(BaseSway(amplitude_m=(0.01, 0.02, 0.02), freq_hz=(0.5, 0.5, 0.5))),
-            contact_mode="6d",
-            balance=BalanceGains(kp=50.0, kd=14.0, orientation_kp=15.0, orientation_kd=8.0),
-            ground_zeta=0.1,
-        ),
+        # light legs: the zero-order-hold caps of the gains bind (as for our quadruped)
+        _sway("solo12_sway", "solo12", "Solo 12 (example-robot-data) standing on its point feet, the base swaying "
+              "and bobbing", (0.01, 0.02, 0.015), (0.5, 0.5, 1.0), gain_omega_rad_s=100.0, gain_kp_cap=0.25,
+              contact_mode="point"),
+        # the base task (eq 19-20) damps the robot's lateral rocking, which the ankles' gains (capped by the light
+        # feet) cannot; a lightly damped ground (0.1): the penalty damping of the default 0.2 makes the 1.6 kg feet
+        # chatter at the simulation's Nyquist rate (the ground's damping is explicit)
+        _sway("talos_squat", "talos_reduced", "Talos (example-robot-data) on its flat feet, arms locked, the base "
+              "swaying and squatting", (0.01, 0.02, 0.02), (0.5, 0.5, 0.5), contact_mode="6d",
+              balance=BalanceGains(kp=50.0, kd=14.0, orientation_kp=15.0, orientation_kd=8.0), ground_zeta=0.1),
     ]
 }
