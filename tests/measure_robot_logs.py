@@ -64,7 +64,7 @@ def biped_cases(out: Path) -> list[str]:
         ("squat, mocap 0.5 mm + IMU noise", squat, {"noise": ExportNoise(base_position_m=5e-4, **IMU, seed=2)}, []),
         ("squat, mocap 0.5 mm, --base-acceleration derivative", squat,
          {"noise": ExportNoise(base_position_m=5e-4, **IMU, seed=2)}, ["--base-acceleration", "derivative"]),
-        ("squat, IMU only (no pose)", squat, {"pose": False}, []),
+        ("stepping, IMU only (no pose)", step, {"pose": False}, []),
         ("stepping, --resample-hz 250", step, {}, ["--resample-hz", "250"]),
     ]
     lines = []

@@ -256,14 +256,16 @@ def test_force_contacts_switch_with_hysteresis():
 @pytest.mark.slow
 def test_imu_only_base_from_the_leg_kinematics(logs, tmp_path):
     """No base pose, only the IMU: orientation and gyro from it, the linear velocity from the stance feet's leg
-    kinematics, the acceleration from its accelerometer; the squat's forces within 0.5 % of m g."""
-    table, summary = _replay(_copy(logs["squat"], tmp_path / "imu_only.bag", pose=False), tmp_path / "imu_only")
+    kinematics (through the step: the stance changes twice), the acceleration from its accelerometer; the contacts
+    and forces within the stepping bounds."""
+    table, summary = _replay(_copy(logs["stepping"], tmp_path / "imu_only.bag", pose=False, drop_fraction=0.02),
+                             tmp_path / "imu_only")
     base = summary["robot_log"]["base"]
     assert base == {**base, "orientation": "imu", "linear_velocity": "leg kinematics of the stance feet",
                     "angular_velocity": "gyro /imu", "linear_acceleration": "accelerometer /imu"}
-    c = compare_with_truth(logs["squat"], table, FEET, EPOCH_NS)
-    assert c.agreement == 1.0
-    assert c.rms_fraction("est") <= 5 * SQUAT_EST_BOUND, c.rms_fraction("est")
+    c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+    assert c.agreement >= CONTACT_AGREEMENT, c.agreement
+    assert c.rms_fraction("est") <= STEPPING_EST_BOUND, c.rms_fraction("est")
 
 
 @pytest.mark.slow
