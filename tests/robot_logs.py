@@ -4,13 +4,14 @@ truth of the fbid log it came from."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from pipeline import open_log
+from sims.ros_export import StandardTopics
 
 #: A foot touches the ground in the truth when one of its points pushes harder than this (the replay's
 #: ``--contacts truth`` rule).
@@ -62,3 +63,65 @@ def compare_with_truth(fbid_log: Path, table: pd.DataFrame, feet: Sequence[str],
             np.abs(table[f"f_pred_{foot}_z_N"].to_numpy()) > 0
         agree &= detected == in_truth
     return TruthComparison(agree, {s: np.stack(e, axis=1) for s, e in errors.items()}, weight, t)
+
+
+def moment_rms_fraction(fbid_log: Path, table: pd.DataFrame, feet: Sequence[str], offset_ns: int,
+                        source: str = "eq17_smooth") -> float:
+    """RMS over frames and 6-D feet of the error of ``source``'s moment at each foot frame (world axes) against the
+    truth's, ``sum_i (p_i - o_foot) x f_i`` over the foot's truth points, as a fraction of ``m g`` times the sole's
+    half length (the largest moment a foot carrying the robot's weight can take about its frame, a scale)."""
+    with open_log(fbid_log) as r:
+        truth = r.read_truth()
+        control = r.read_control()
+        points = list(r.header.truth_point_names)
+        spec = r.header.robot_spec
+    model = spec.model()
+    t = table["t_ns"].to_numpy() - offset_ns
+    idx = np.searchsorted(truth.t_ns, t)
+    cidx = np.searchsorted(control.t_ns, t)
+    errors, scale = [], []
+    for foot in feet:
+        frame = spec.foot_frames[foot].name
+        sel = [points.index(p) for p in spec.feet[foot]]
+        origin = np.stack([model.contact_positions(q, [frame])[0] for q in control.q[cidx]])
+        arm = truth.position[idx][:, sel] - origin[:, None, :]
+        m_truth = np.cross(arm, truth.force[idx][:, sel]).sum(axis=1)
+        m_est = table[[f"f_{source}_{foot}_m{a}_Nm" for a in "xyz"]].to_numpy()
+        errors.append(np.linalg.norm(m_est - m_truth, axis=1))
+        scale.append(float(np.max(np.linalg.norm(arm[0, :, :2], axis=1))))
+    weight = model.total_mass_kg * 9.81
+    return float(np.sqrt(np.mean(np.stack(errors) ** 2)) / (weight * max(scale)))
+
+
+def with_foot_sensors(fbid_log: Path, data: StandardTopics, wrench_feet: Sequence[str] = (),
+                      flag_feet: Sequence[str] = ()) -> StandardTopics:
+    """``data`` (the standard topics of ``fbid_log``) with a force/torque sensor on each foot of ``wrench_feet``
+    (the truth's force on the foot and its moment about the foot link's origin, in the link's axes) and a contact
+    flag on each foot of ``flag_feet`` (the truth's contact, :data:`TRUTH_CONTACT_N`)."""
+    with open_log(fbid_log) as r:
+        truth = r.read_truth()
+        points = list(r.header.truth_point_names)
+        spec = r.header.robot_spec
+    assert np.array_equal(truth.t_ns, data.t_ns), "a truth message per control frame"
+    model = spec.model()
+    pm = model.model
+    import pinocchio as pin
+
+    pdata = pm.createData()
+    wrenches, flags = {}, {}
+    for foot in wrench_feet:
+        link = spec.foot_frames[foot].link
+        fid = pm.getFrameId(link, pin.FrameType.BODY)
+        sel = [points.index(p) for p in spec.feet[foot]]
+        w = np.empty((len(data.t_ns), 6))
+        for k, q in enumerate(data.q):
+            pin.framesForwardKinematics(pm, pdata, q)
+            X = pdata.oMf[fid]
+            f = truth.force[k, sel]
+            w[k, :3] = X.rotation.T @ f.sum(axis=0)
+            w[k, 3:] = X.rotation.T @ np.cross(truth.position[k, sel] - X.translation, f).sum(axis=0)
+        wrenches[foot] = (link, w)
+    for foot in flag_feet:
+        sel = [points.index(p) for p in spec.feet[foot]]
+        flags[foot] = (truth.in_contact[:, sel] & (truth.force[:, sel, 2] > TRUTH_CONTACT_N)).any(axis=1)
+    return replace(data, foot_wrench=wrenches, contact_flags=flags)

@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import functools
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pinocchio as pin
 import pytest
-from robot_logs import compare_with_truth
+from robot_logs import compare_with_truth, with_foot_sensors
 
 from pipeline.cli import main
 from pipeline.io.ros.layout import TopicDecoder
@@ -22,7 +23,8 @@ from pipeline.replay.sources import open_source
 from pipeline.robot.model import RobotModel
 from pipeline.robot.profile_file import load_profile_file
 from pipeline.robot.urdf import continuous_as_revolute, lock_joints
-from pipeline.state.contacts import hysteresis
+from pipeline.state.contacts import ContactThresholds, force_contacts, hysteresis
+from pipeline.state.estimate import StateOptions
 from pipeline.state.source import RobotLogOptions
 from sims.robots import ROBOTS_DIR
 from sims.ros_export import (
@@ -38,15 +40,22 @@ from sims.ros_export import (
 BIPED_PROFILE = ROBOTS_DIR / "biped.profile.toml"
 FEET = ("l_foot", "r_foot")
 EXT = {"ros2-mcap": ".mcap", "ros1": ".bag"}
-#: Joint measurement noise of the noisy copies (seeded): encoder-level positions, velocities, efforts.
-NOISE = ExportNoise(q_rad=2e-4, v_radps=0.02, tau_Nm=0.5, seed=1)
+#: An IMU's noise (seeded): accelerometer white noise and bias (a MEMS IMU, 100 ug/sqrt(Hz) at 500 Hz), gyro.
+IMU_NOISE = {"accel_mps2": 0.02, "accel_bias_mps2": 0.02, "gyro_radps": 0.002}
+#: The noise of the noisy copies (seeded): encoder-level joint positions, velocities, efforts; motion capture
+#: (0.5 mm, 2 mrad white); the IMU's.
+NOISE = ExportNoise(q_rad=2e-4, v_radps=0.02, tau_Nm=0.5, base_position_m=5e-4, base_rotation_rad=2e-3, **IMU_NOISE,
+                    seed=1)
 # Bounds: per-foot force error RMS over the frames, as a fraction of m g (589 N). Stepping is bounded by the
 # smoothing (20 Hz) of the accelerations at the controller's torque steps and by contact switches; the squat
 # (both feet down) by the ground's compliance.
 STEPPING_EST_BOUND, STEPPING_EQ6_BOUND = 0.03, 0.035  # measured 0.020, 0.024
-SQUAT_EST_BOUND = 0.001  # measured 0.0003
+# The stepping's model residual (RMS, the worst joint): the smoothing of the accelerations across the lift-off and
+# the touch-down (0.3 N m further than 50 ms from them); tau - tau_id is 8.8 N m, the internal force.
+STEPPING_MODEL_RESIDUAL_NM = 3.0  # measured 2.1
+SQUAT_EST_BOUND = 0.001  # measured 0.0005 (0.0003 with --base-acceleration derivative)
+NOISY_STEPPING_EST_BOUND, NOISY_SQUAT_EST_BOUND = 0.035, 0.02  # measured 0.024, 0.016
 SOLVER_GAP_N = 1e-7  # the feasible projection's interior-point tolerance, 1e-10 of a frame's ~1e3 N scale
-NOISY_STEPPING_EST_BOUND, NOISY_SQUAT_EST_BOUND = 0.035, 0.02  # measured 0.023, 0.015
 CONTACT_AGREEMENT = 0.98  # the issue's: the contact set of 98% of the frames
 
 
@@ -65,36 +74,60 @@ def logs(short_log):
 @pytest.fixture(scope="module")
 def stepping_copies(logs, tmp_path_factory):
     """The stepping log as a robot's log in every format (pose at 250 Hz, 2% of the joint-state frames dropped:
-    uneven stamps), each replayed: ``{format: (path, table, summary)}``."""
+    uneven stamps): ``{format: path}``."""
     root = tmp_path_factory.mktemp("stepping_copies")
-    out = {}
-    for fmt in FORMATS:
-        path = export_fbid_log(logs["stepping"], root / f"stepping_{fmt}{EXT.get(fmt, '')}", fmt, pose_every=2,
-                               drop_fraction=0.02)
-        out[fmt] = (path, *_replay(path, root / f"replay_{fmt}"))
-    return out
+    return {fmt: export_fbid_log(logs["stepping"], root / f"stepping_{fmt}{EXT.get(fmt, '')}", fmt, pose_every=2,
+                                 drop_fraction=0.02) for fmt in FORMATS}
+
+
+@pytest.fixture(scope="module")
+def stepping_replay(stepping_copies, tmp_path_factory):
+    """The ROS 1 copy replayed: ``(table, summary)``."""
+    return _replay(stepping_copies["ros1"], tmp_path_factory.mktemp("stepping_replay") / "ros1")
+
+
+def _decoded(path: Path) -> dict[str, np.ndarray]:
+    """Every array the source decodes from ``path`` (the frames, before any estimation), concatenated."""
+    with open_source(path, RobotLogOptions(profile=BIPED_PROFILE)) as src:
+        parts = list(src.log.batches(4096))  # type: ignore[attr-defined]
+    names = [n for n in parts[0].__dataclass_fields__ if getattr(parts[0], n) is not None]
+    return {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
+
+
+def test_every_format_decodes_to_the_same_frames(stepping_copies):
+    """The four formats of the same copy (ROS 2 MCAP file, rosbag2 sqlite3 and mcap folders, ROS 1 bag) decode to
+    the same frames bit for bit: the same stamps, joints, pose, IMU (and so, the replay being a function of them,
+    the same table)."""
+    ref = _decoded(stepping_copies["ros1"])
+    assert set(ref) >= {"t_ns", "q", "v", "tau", "base_position", "base_quat", "imu_quat", "imu_gyro", "imu_acc"}
+    for fmt in FORMATS[:-1]:
+        other = _decoded(stepping_copies[fmt])
+        assert set(other) == set(ref), fmt
+        for name, values in ref.items():
+            np.testing.assert_array_equal(other[name], values, err_msg=f"{fmt}: {name}")
 
 
 @pytest.mark.slow
-def test_stepping_copies_find_the_contacts_and_forces_in_every_format(logs, stepping_copies):
-    """Each format's copy of the stepping log (standard topics only: /joint_states with efforts, /tf, /imu,
-    /robot_description) gives the truth's contact set on >= 98% of the frames and the per-foot forces within the
-    stated bounds; all four formats give the same table, bit for bit (one decoding of the same numbers)."""
-    first = None
-    for fmt, (_, table, summary) in stepping_copies.items():
-        c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
-        assert c.agreement >= CONTACT_AGREEMENT, (fmt, c.agreement)
-        assert c.rms_fraction("eq17_smooth") <= STEPPING_EST_BOUND, (fmt, c.rms_fraction("eq17_smooth"))
-        assert c.rms_fraction("eq6") <= STEPPING_EQ6_BOUND, (fmt, c.rms_fraction("eq6"))
-        rl = summary["robot_log"]
-        assert rl["contacts"] == {f: "forces from the joint efforts" for f in FEET}
-        assert rl["base"]["linear_velocity"] == "derivative of the poses /tf"
-        assert rl["base"]["angular_velocity"] == "gyro /imu"
-        assert summary["log_events"]["contact_switch"] >= 2  # the lift-off and the touch-down
-        if first is None:
-            first = table
-        else:
-            pd.testing.assert_frame_equal(table, first)
+def test_stepping_copy_finds_the_contacts_forces_and_residuals(logs, stepping_replay):
+    """The stepping log's copy (standard topics only: /joint_states with efforts, /tf, /imu, /robot_description)
+    gives the truth's contact set on >= 98% of the frames and the per-foot forces within the stated bounds. Its
+    measured torques differ from the least-norm ID torques mostly by the internal force between the feet in double
+    support: the model residual (what no consistent torque explains) is a fraction of ``tau - tau_id``."""
+    table, summary = stepping_replay
+    c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+    assert c.agreement >= CONTACT_AGREEMENT, c.agreement
+    assert c.rms_fraction("eq17_smooth") <= STEPPING_EST_BOUND, c.rms_fraction("eq17_smooth")
+    assert c.rms_fraction("eq6") <= STEPPING_EQ6_BOUND, c.rms_fraction("eq6")
+    rl = summary["robot_log"]
+    assert rl["contacts"] == {f: "forces from the joint efforts" for f in FEET}
+    assert rl["base"]["linear_velocity"] == "derivative of the poses /tf"
+    assert rl["base"]["angular_velocity"] == "gyro /imu"
+    assert rl["base"]["linear_acceleration"] == "accelerometer /imu"
+    assert summary["log_events"]["contact_switch"] >= 2  # the lift-off and the touch-down
+    model = max(summary["tau_model_residual_rms_Nm"].values())
+    assert model <= STEPPING_MODEL_RESIDUAL_NM, model
+    assert max(summary["tau_residual_rms_Nm"].values()) >= 3 * model
+    assert max(summary["tau_internal_rms_Nm"].values()) >= 3 * model
 
 
 @pytest.mark.slow
@@ -116,8 +149,9 @@ def test_squat_copy_recovers_the_forces_and_the_applied_torques(logs, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("log, bound", [("stepping", NOISY_STEPPING_EST_BOUND), ("squat", NOISY_SQUAT_EST_BOUND)])
 def test_noisy_copies_stay_within_the_noisy_bounds(logs, tmp_path, log, bound):
-    """Seeded noise on the joint positions (2e-4 rad), velocities (0.02 rad/s) and efforts (0.5 N m), uneven
-    stamps: the contact set on >= 98% of the frames, the force error within the noisy bound."""
+    """Seeded noise on the joint positions (2e-4 rad), velocities (0.02 rad/s) and efforts (0.5 N m), on the
+    motion-capture pose (0.5 mm, 2 mrad) and the IMU (accelerometer 0.02 m/s^2 white and bias, gyro 0.002 rad/s),
+    uneven stamps: the contact set on >= 98% of the frames, the force error within the noisy bound."""
     path = export_fbid_log(logs[log], tmp_path / f"{log}.mcap", "ros2-mcap", noise=NOISE, pose_every=2,
                            drop_fraction=0.05)
     table, _ = _replay(path, tmp_path / log)
@@ -126,10 +160,21 @@ def test_noisy_copies_stay_within_the_noisy_bounds(logs, tmp_path, log, bound):
     assert c.rms_fraction("eq17_smooth") <= bound, c.rms_fraction("eq17_smooth")
 
 
-def test_batches_of_any_size_give_the_same_replay(stepping_copies):
+
+def _part(data: StandardTopics, t0_s: float, t1_s: float) -> StandardTopics:
+    """The frames of ``data`` from ``t0_s`` to ``t1_s`` (s after its first)."""
+    t = (data.t_ns - data.t_ns[0]) * 1e-9
+    keep = (t >= t0_s) & (t <= t1_s)
+    return replace(data, t_ns=data.t_ns[keep], q=data.q[keep], v=data.v[keep],
+                   tau=None if data.tau is None else data.tau[keep])
+
+
+def test_batches_of_any_size_give_the_same_replay(logs, tmp_path):
     """Streamed 97 frames at a time or 4096, the estimated state and every result are the same numbers (the
-    derivatives take their neighbours as context, from one time origin)."""
-    path = stepping_copies["ros1"][0]
+    derivatives take their neighbours as context, from one time origin): 1.2 s of the stepping around the lift-off,
+    2 % of the frames dropped."""
+    path = write_standard_log(tmp_path / "part.bag", _part(standard_topics_of_log(logs["stepping"]), 1.2, 2.4),
+                              "ros1", pose_every=2, drop_fraction=0.02)
     tables = []
     for frames in (97, 4096):
         config = ReplayConfig(batch_frames=frames, robot=RobotLogOptions(profile=BIPED_PROFILE))
@@ -156,7 +201,7 @@ def test_fbid_log_read_by_its_standard_topics(logs, tmp_path):
 
 def test_inspect_names_roles_rates_and_what_is_missing(stepping_copies, capsys):
     """``fbid inspect`` on a rosbag2 folder: the role of each topic, its rate and jitter, the missing roles."""
-    path = stepping_copies["rosbag2-sqlite3"][0]
+    path = stepping_copies["rosbag2-sqlite3"]
     assert main(["inspect", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["roles"]["joint_states"]["topic"] == "/joint_states"
@@ -167,15 +212,126 @@ def test_inspect_names_roles_rates_and_what_is_missing(stepping_copies, capsys):
     assert "missing: base_twist" in capsys.readouterr().out
 
 
-def test_cli_replay_writes_table_summary_and_recording(stepping_copies, tmp_path, capsys):
-    """``fbid replay`` on a ROS 1 bag with a profile writes the table, the summary and the .rrd, and says what
-    it used."""
-    path = stepping_copies["ros1"][0]
+def test_cli_replay_writes_table_summary_and_recording(logs, tmp_path, capsys):
+    """``fbid replay`` on a ROS 1 bag (0.6 s of the stepping) with a profile writes the table, the summary and the
+    .rrd."""
+    path = write_standard_log(tmp_path / "head.bag", _part(standard_topics_of_log(logs["stepping"]), 0.0, 0.6),
+                              "ros1")
     out = tmp_path / "r"
     code = main(["replay", str(path), "--profile", str(BIPED_PROFILE), "--quiet", "--table", f"{out}.parquet",
                  "--summary", f"{out}.json", "--rrd", f"{out}.rrd"])
     assert code == 0
     assert all(Path(f"{out}{s}").is_file() for s in (".parquet", ".json", ".rrd"))
+
+
+# ------------------------------------------------------------------------------------------------ other sources
+MOCAP_NOISE = ExportNoise(base_position_m=5e-4, **IMU_NOISE, seed=2)
+MOCAP_SQUAT_EST_BOUND = 0.01  # measured 0.0036 with the accelerometer; 0.12 from the poses' second derivative
+
+
+def _copy(log: Path, path: Path, data: StandardTopics | None = None, **options: object) -> Path:
+    fmt = "ros1" if path.suffix == ".bag" else "ros2-mcap"
+    return write_standard_log(path, data or standard_topics_of_log(log), fmt, **options)  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_foot_sensor_topics_give_the_contacts(logs, tmp_path):
+    """A force/torque sensor on the left foot (WrenchStamped, the link's axes) and a contact flag on the right
+    (Bool): each foot's contacts come from its topic (threshold with hysteresis on the sensor's normal force in the
+    world; the flag as is), the right foot's are the truth's on every frame, and the forces stay within bounds."""
+    data = with_foot_sensors(logs["stepping"], standard_topics_of_log(logs["stepping"]), ["l_foot"], ["r_foot"])
+    table, summary = _replay(_copy(logs["stepping"], tmp_path / "sensors.bag", data, drop_fraction=0.02),
+                             tmp_path / "sensors")
+    assert summary["robot_log"]["contacts"] == {"l_foot": "force /l_foot/wrench", "r_foot": "flags /r_foot/contact"}
+    c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+    assert c.agreement >= CONTACT_AGREEMENT, c.agreement
+    right = compare_with_truth(logs["stepping"], table, ["r_foot"], EPOCH_NS)
+    assert right.agreement == 1.0
+    assert c.rms_fraction("eq17_smooth") <= STEPPING_EST_BOUND, c.rms_fraction("eq17_smooth")
+
+
+def test_force_contacts_switch_with_hysteresis():
+    """A normal force ramping up and down through the thresholds (2 % and 0.8 % of m g): touch-down above 2 %,
+    lift-off below 0.8 %, the state kept in between; a foot without a sensor (NaN) never touches."""
+    weight = 500.0
+    f = np.array([0.0, 5.0, 9.0, 11.0, 6.0, 4.5, 3.9, 6.0, 9.9, 10.1, np.nan])[:, None]
+    states = force_contacts(f, weight, np.array([False]), ContactThresholds())[:, 0]
+    np.testing.assert_array_equal(states, [0, 0, 0, 1, 1, 1, 0, 0, 0, 1, 0])
+
+
+@pytest.mark.slow
+def test_imu_only_base_from_the_leg_kinematics(logs, tmp_path):
+    """No base pose, only the IMU: orientation and gyro from it, the linear velocity from the stance feet's leg
+    kinematics (through the step: the stance changes twice), the acceleration from its accelerometer; the contacts
+    and forces within the stepping bounds."""
+    table, summary = _replay(_copy(logs["stepping"], tmp_path / "imu_only.bag", pose=False, drop_fraction=0.02),
+                             tmp_path / "imu_only")
+    base = summary["robot_log"]["base"]
+    assert base == {**base, "orientation": "imu", "linear_velocity": "leg kinematics of the stance feet",
+                    "angular_velocity": "gyro /imu", "linear_acceleration": "accelerometer /imu"}
+    c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+    assert c.agreement >= CONTACT_AGREEMENT, c.agreement
+    assert c.rms_fraction("eq17_smooth") <= STEPPING_EST_BOUND, c.rms_fraction("eq17_smooth")
+
+
+@pytest.mark.slow
+def test_resampled_frames_on_a_fixed_grid(stepping_copies, logs, tmp_path):
+    """``resample_hz=250`` on the copy with dropped frames: frames every 4 ms exactly, the joint states
+    interpolated onto them, the contacts and forces within the stepping bounds."""
+    path = stepping_copies["ros1"]
+    table, _ = _replay(path, tmp_path / "resampled", resample_hz=250.0)
+    assert set(np.diff(table["t_ns"].to_numpy())) == {4_000_000}
+    assert len(table) >= 0.99 * 3.0 * 250
+    c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+    assert c.agreement >= CONTACT_AGREEMENT, c.agreement
+    assert c.rms_fraction("eq17_smooth") <= STEPPING_EST_BOUND, c.rms_fraction("eq17_smooth")
+
+
+@pytest.mark.slow
+def test_motion_capture_noise_is_carried_by_the_accelerometer(logs, tmp_path):
+    """0.5 mm white noise on the motion-capture position (and a realistic IMU's noise): with the accelerometer
+    (``auto``) the squat's forces stay within 1 % of m g; the second derivative of the poses (``derivative``) is ten
+    times worse, the reason the accelerometer is the default."""
+    path = _copy(logs["squat"], tmp_path / "mocap.bag", noise=MOCAP_NOISE)
+    errors = {}
+    for mode in ("auto", "derivative"):
+        table, summary = _replay(path, tmp_path / mode, state=StateOptions(base_acceleration=mode))
+        errors[mode] = compare_with_truth(logs["squat"], table, FEET, EPOCH_NS).rms_fraction("eq17_smooth")
+        expected = "accelerometer /imu" if mode == "auto" else "derivative of the base velocity"
+        assert summary["robot_log"]["base"]["linear_acceleration"] == expected
+    assert errors["auto"] <= MOCAP_SQUAT_EST_BOUND, errors
+    assert errors["derivative"] >= 10 * errors["auto"], errors
+
+
+def _with_imu_link(xml: str, xyz: str) -> str:
+    return xml.replace("</robot>", f"""<link name="imu_link"/>
+  <joint name="imu_joint" type="fixed"><parent link="pelvis"/><child link="imu_link"/>
+    <origin xyz="{xyz}" rpy="3.14159265359 0 1.57079632679"/></joint>
+</robot>""")
+
+
+@pytest.mark.slow
+def test_imu_on_a_link_fixed_to_the_base(logs, tmp_path, biped_spec):
+    """An IMU mounted 0.62 m off the pelvis and rotated (a fixed link of the URDF), on the stepping log: its
+    readings are carried to the base (axes; the lever arm's omegadot x r + omega x (omega x r) out of the
+    accelerometer) and the contacts and forces are within the stepping bounds; a URDF that puts the IMU at the
+    pelvis origin (the lever arm ignored) gets them wrong."""
+    urdf = _with_imu_link(biped_spec.urdf_xml, "0.3 -0.2 0.5")
+    data = replace(standard_topics_of_log(logs["stepping"]), urdf=urdf)
+    path = _copy(logs["stepping"], tmp_path / "imu_link.bag", data, imu_frame="imu_link")
+    results = {}
+    for label, xml in (("mounted", urdf), ("no lever arm", _with_imu_link(biped_spec.urdf_xml, "0 0 0"))):
+        (tmp_path / "imu.urdf").write_text(xml)
+        table, summary = _replay(path, tmp_path / "imu_link", urdf=tmp_path / "imu.urdf")
+        results[label] = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
+        if label == "mounted":
+            base = summary["robot_log"]["base"]
+            assert base["imu_frame"] == "imu_link" and base["imu_offset_m"] == pytest.approx([0.3, -0.2, 0.5])
+    c = results["mounted"]
+    assert c.agreement >= CONTACT_AGREEMENT and c.rms_fraction("eq17_smooth") <= STEPPING_EST_BOUND, (c.agreement,
+                                                                                             c.rms_fraction("eq17_smooth"))
+    wrong = results["no lever arm"]
+    assert wrong.agreement < CONTACT_AGREEMENT and wrong.rms_fraction("eq17_smooth") > 2 * STEPPING_EST_BOUND
 
 
 # ------------------------------------------------------------------------------------------------ bad input
