@@ -163,6 +163,7 @@ class RosLog:
             raise MissingChannelError(f"{self.source}: no joint states: the log has no sensor_msgs/JointState topic; "
                                       f"it has {self._topic_list()}")
         xml, urdf_source = self._urdf(urdf, roles)
+        self.urdf_text = xml  # as given (fbid identify writes its calibrated copy from it)
         xml, removed = strip_mesh_files(xml)
         xml, continuous = continuous_as_revolute(xml)
         info = parse_urdf(xml)
