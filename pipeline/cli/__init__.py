@@ -5,6 +5,8 @@
     fbid inspect LOG.mcap
     fbid batch GLOB_OR_DIR... --out DIR [--engine process|ray] [--workers N] [--ray-address ADDR]
                          [--weights JOINT=W ...] [--model-mass-scale F] [--contacts log|truth] [--rrd] [--force]
+    fbid identify LOG... --out CALIBRATED.urdf [--report REPORT.md] [--summary SUMMARY.json] [--holdout F]
+                         [--no-friction] [--urdf PRIOR.urdf] [--feet ...] [replay options]
 
 Three layers: ``main`` parses and validates the arguments, builds a frozen :class:`ReplayConfig`,
 calls one library function, and turns the project's own errors into one line on stderr and an
@@ -19,12 +21,12 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from . import batch, inspect, replay
+from . import batch, identify, inspect, replay
 from .common import guarded_main, one_line_errors
 
 __all__ = ["main"]
 
-COMMANDS = {"replay": replay, "inspect": inspect, "batch": batch}
+COMMANDS = {"replay": replay, "inspect": inspect, "batch": batch, "identify": identify}
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from threadpoolctl import threadpool_limits
 
 from ..errors import InputError, ModelError, ModelMismatchError
 from ..io.source import FrameSource
@@ -161,7 +162,14 @@ def _friction_scale(logs: Sequence[LogRows]) -> np.ndarray:
 
 def identify(logs: Sequence[str | Path], config: IdentifyConfig = IdentifyConfig(),
              progress: Callable[[str], None] | None = None) -> IdentificationResult:
-    """Identify the inertial parameters (and friction) of ``logs``' robot (module docstring)."""
+    """Identify the inertial parameters (and friction) of ``logs``' robot (module docstring). The linear algebra runs
+    on one BLAS thread (:mod:`.accumulate`: its matrices are small)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _identify(logs, config, progress)
+
+
+def _identify(logs: Sequence[str | Path], config: IdentifyConfig,
+              progress: Callable[[str], None] | None) -> IdentificationResult:
     if not logs:
         raise InputError("no logs given")
     say = progress or (lambda msg: None)

@@ -251,8 +251,8 @@ def _jackknife(space: ParameterSpace, blocks: Sequence[RowFactor], C: np.ndarray
 
 @dataclass(frozen=True)
 class Solution:
-    """The consistent parameters ``x (P,)`` (``z``), the covariance ``cov_x (P, P)`` of their identified part, and how
-    the solver ended; ``data_misfit``: RMS of ``(u_i^T z - w_i) / std_i`` over the identified directions (about 1 or
+    """The consistent parameters ``x (P,)`` (``z``), their covariance ``cov_x (P, P)`` (the identified directions'
+    deviations, the prior's :data:`PRIOR_STD` along the others: a posterior), and how the solver ended; ``data_misfit``: RMS of ``(u_i^T z - w_i) / std_i`` over the identified directions (about 1 or
     less: the constraint did not bind; much more: a body the data asked for is not physical)."""
 
     z: np.ndarray
@@ -313,6 +313,6 @@ def solve(space: ParameterSpace, dirs: Directions) -> Solution:
         iterations, converged = int(res.nfev), bool(res.status > 0)
         message = f"log-Cholesky (a body at the consistency boundary): {res.message}"
     misfit = float(np.sqrt(np.mean(((Did.T @ z - w) / std) ** 2))) if w.size else 0.0
-    cov_z = (Did * std**2) @ Did.T
+    cov_z = (Did * std**2) @ Did.T + PRIOR_STD**2 * P_perp  # the data's where identified, the prior's elsewhere
     cov_x = space.T @ cov_z @ space.T.T
     return Solution(z, space.x(z), cov_x, misfit, iterations, converged, message)
