@@ -19,7 +19,7 @@ from typing import Any
 
 from ..errors import FbidError, InputError, LogDamageWarning
 from ..io.ros.roles import parse_topic_overrides
-from ..replay.config import ReplayConfig
+from ..replay.config import DEFAULT_FORCE_ESTIMATORS, ReplayConfig
 from ..robot.urdf import FootSpec
 from ..state.estimate import CONTACT_DETECTION, StateOptions
 from ..state.source import SOURCES, RobotLogOptions
@@ -146,6 +146,17 @@ def replay_options() -> argparse.ArgumentParser:
     g.add_argument("--contacts", choices=("log", "truth"), default="log",
                    help="contact set per frame: the controller's belief (log, default) or the points with "
                    "ground-truth normal force above 1 N (truth)")
+    g.add_argument("--force-estimator", nargs="+", default=None, metavar="NAME", dest="force_estimators",
+                   help="contact-force estimators to run, the first being the replay's estimate 'est': eq17-diff "
+                   "(eq 17, forward difference), eq17-smooth (eq 17, zero-phase smoothing differentiator), momentum "
+                   "(generalized-momentum balance), eq6 (constrained dynamics), feasible (the first other one "
+                   "projected onto friction cones and soles); 'pred' (the controller's belief) is always computed; "
+                   f"default: {' '.join(DEFAULT_FORCE_ESTIMATORS)}")
+    g.add_argument("--force-cutoff-hz", type=float, default=20.0, metavar="HZ",
+                   help="bandwidth (-3 dB) of eq17-smooth and momentum (default 20 Hz)")
+    g.add_argument("--mu", type=float, default=None, metavar="MU",
+                   help="friction coefficient of the feasibility checks and of 'feasible' (default: the robot "
+                   "profile's, else the log's ground's; none known: the cone check is skipped)")
     g.add_argument("--batch-frames", type=int, default=2048, metavar="N",
                    help="frames processed per batch (memory is bounded by this, not by the log length)")
     g.add_argument("--quiet", action="store_true", help="no progress bar, no report (failures are still listed)")
@@ -205,5 +216,7 @@ def replay_config(args: argparse.Namespace) -> ReplayConfig:
     weights = None
     if args.weights is not None:
         weights = {} if args.weights == ["none"] else _weights(args.weights)
+    estimators = DEFAULT_FORCE_ESTIMATORS if args.force_estimators is None else tuple(args.force_estimators)
     return ReplayConfig(weights=weights, model_mass_scale=args.model_mass_scale, contacts=args.contacts,
-                        batch_frames=args.batch_frames, robot=robot_log_options(args))
+                        batch_frames=args.batch_frames, robot=robot_log_options(args),
+                        force_estimators=estimators, force_cutoff_hz=args.force_cutoff_hz, mu=args.mu)

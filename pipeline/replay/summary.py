@@ -15,8 +15,9 @@ from ..dynamics.checks import JUMP_CLASSES
 from ..io.reader import Event
 from ..io.source import FrameBatch
 from .context import ReplayContext
-from .estimators import ESTIMATORS
-from .result import FrameResult, JumpEvent
+from .estimators import feasible_base, selected_sources
+from .feasibility import LIMIT_CHECKS, check_values, checked_sources
+from .result import Feasibility, FeasibilityEvent, FrameResult, JumpEvent
 
 __all__ = ["ReplayEnd", "SummaryAccumulator", "format_summary", "json_default"]
 
@@ -31,11 +32,14 @@ class ReplayEnd:
     log_events: list[Event] = field(default_factory=list)
     jump_events: list[JumpEvent] = field(default_factory=list)
     damage: list[str] = field(default_factory=list)
+    feasibility_events: list[FeasibilityEvent] = field(default_factory=list)
 
     def all_events(self) -> list[tuple[int, str, dict[str, Any]]]:
-        """Log events and jump events (``jump:<class>``), in time order."""
+        """Log events, jump events (``jump:<class>``) and violation episodes (``infeasible:<check>``), in time
+        order."""
         events = [(e.t_ns, e.kind, e.detail) for e in self.log_events]
         events += [(t, f"jump:{c}", d) for t, c, d in self.jump_events]
+        events += list(self.feasibility_events)
         return sorted(events, key=lambda e: e[0])
 
 
@@ -58,6 +62,8 @@ class SummaryAccumulator:
         self.residual_sq: np.ndarray | None = None  # per joint: sum of squared residuals, and their count
         self.residual_n: np.ndarray | None = None
         self.contact_frames: np.ndarray | None = None  # per foot: frames in contact (a robot's log)
+        self.feasibility = _FeasibilityStats(ctx)
+        self.estimator_s: dict[str, float] = {}
         self.t0 = time.perf_counter()
 
     def _acc(self, key: str, x: np.ndarray) -> None:
@@ -94,6 +100,12 @@ class SummaryAccumulator:
         if batch.qdd is not None and batch.contact_active is not None:
             c = batch.contact_active.sum(axis=0)
             self.contact_frames = c if self.contact_frames is None else self.contact_frames + c
+        if r.feasibility is not None:
+            self.feasibility.add(r.t_ns, r.feasibility)
+        for name, seconds in r.estimator_s.items():
+            self.estimator_s[name] = self.estimator_s.get(name, 0.0) + seconds
+        if "feasible_shift_N" in r.extras:
+            self._acc("feasible_shift_N", r.extras["feasible_shift_N"])
 
     def _add_jumps(self, r: FrameResult) -> None:
         assert r.jumps is not None
@@ -118,6 +130,8 @@ class SummaryAccumulator:
         log, config = self.ctx.log, self.ctx.config
         done = self.frames and self.t_last is not None and self.t_first is not None
         duration = (self.t_last - self.t_first) * 1e-9 if done else 0.0  # type: ignore[operator]
+        sources = selected_sources(config)
+        est = sources[1] if len(sources) > 1 else sources[0]
         counts: dict[str, int] = {}
         for event in end.log_events:
             counts[event.kind] = counts.get(event.kind, 0) + 1
@@ -133,8 +147,16 @@ class SummaryAccumulator:
                 "frames_per_s": self.frames / wall if wall > 0 else None,
             },
             "tau_ff_max_error_Nm": self.max_ff_error if log.has_feedforward else None,
-            "contact_force_error_rms_N": {src: self.rms(f"f_err_{src}") for src in ESTIMATORS},
-            "contact_force_error_max_N": {src: self.max.get(f"f_err_{src}") for src in ESTIMATORS},
+            "force_estimator": est,
+            "contact_force_error_rms_N": {**{src: self.rms(f"f_err_{src}") for src in sources},
+                                          "est": self.rms(f"f_err_{est}")},
+            "contact_force_error_max_N": {**{src: self.max.get(f"f_err_{src}") for src in sources},
+                                          "est": self.max.get(f"f_err_{est}")},
+            "estimator_us_per_frame": {src: 1e6 * t / self.frames for src, t in self.estimator_s.items()}
+            if self.frames else {},
+            "feasible": {"of": feasible_base(config), "shift_rms_N": self.rms("feasible_shift_N"),
+                         "shift_max_N": self.max.get("feasible_shift_N")} if "feasible" in sources else None,
+            "feasibility": self.feasibility.summary(end) if config.feasibility else None,
             "contact_velocity_rms_mps": self.rms("Jv_norm_mps"),
             "contact_velocity_max_mps": self.max.get("Jv_norm_mps"),
             "constraint_acc_rms_mps2": self.rms("constraint_acc_mps2"),
@@ -144,6 +166,7 @@ class SummaryAccumulator:
             "max_jump_same_contacts": dict(self.max_jump_same_contacts),
             "log_events": counts,
             "jump_event_list": [{"t_ns": t, "class": c, **d} for t, c, d in end.jump_events[:1000]],
+            "feasibility_event_list": [{"t_ns": t, "kind": k, **d} for t, k, d in end.feasibility_events[:1000]],
             "log_damage": list(end.damage),  # the LogDamageWarnings: what of the log was lost
             **self._robot_log_keys(),
         }
@@ -157,6 +180,58 @@ class SummaryAccumulator:
         if self.contact_frames is not None:
             out["contact_frames"] = dict(zip(self.ctx.log.contact_names, self.contact_frames.tolist(), strict=True))
         return out
+
+
+class _FeasibilityStats:
+    """Per check: frames violated, and the worst value (smallest margin, largest limit ratio) with where and
+    when."""
+
+    def __init__(self, ctx: ReplayContext) -> None:
+        self.ctx = ctx
+        self.frames: dict[str, int] = {}
+        self.checked: dict[str, int] = {}
+        self.worst: dict[str, tuple[float, int, str]] = {}
+
+    def add(self, t_ns: np.ndarray, f: Feasibility) -> None:
+        for key, bad in f.violated.items():
+            values, where, names, larger = check_values(self.ctx, f, key)
+            sign = 1.0 if larger else -1.0
+            finite = np.isfinite(values)
+            self.frames[key] = self.frames.get(key, 0) + int(bad.sum())
+            self.checked[key] = self.checked.get(key, 0) + int(finite.sum())
+            if not finite.any():
+                continue
+            i = int(np.argmax(np.where(finite, sign * values, -np.inf)))
+            old = self.worst.get(key)
+            if old is None or sign * values[i] > sign * old[0]:
+                self.worst[key] = (float(values[i]), int(t_ns[i]), names[int(where[i])])
+
+    def summary(self, end: ReplayEnd) -> dict[str, Any]:
+        episodes: dict[str, int] = {}
+        for _, kind, detail in end.feasibility_events:
+            key = kind.removeprefix("infeasible:") + (f":{detail['source']}" if "source" in detail else "")
+            episodes[key] = episodes.get(key, 0) + 1
+        checks: dict[str, Any] = {}
+        for key, frames in self.frames.items():
+            check = key.split(":", 1)[0]
+            value, t, where = self.worst.get(key, (None, None, None))
+            unit = {"unilateral": "N", "cone": "N", "cop": "m"}.get(check, "ratio")
+            worst = f"worst_margin_{unit}" if unit != "ratio" else "worst_ratio"
+            checks[key] = {"frames_violated": frames, "frames_checked": self.checked.get(key, 0),
+                           "episodes": episodes.get(key, 0), worst: value,
+                           "worst_t_ns": t, "joint" if check in LIMIT_CHECKS else "foot": where}
+        mu = self.ctx.mu
+        tol = self.ctx.tolerances
+        return {
+            "sources": list(checked_sources(self.ctx)),
+            "mu": mu,
+            "mu_from": "--mu" if self.ctx.config.mu is not None else (self.ctx.profile.source if mu is not None
+                                                                       else None),
+            "cone_checked": mu is not None,
+            "tolerances": {"force_N": tol.force_N, "cop_m": tol.cop_m, "min_load_N": tol.min_load_N,
+                           "limit_ratio": tol.limit_ratio},
+            "checks": checks,
+        }
 
 
 def json_default(x: Any) -> Any:
@@ -178,10 +253,18 @@ def format_summary(s: Mapping[str, Any]) -> str:
     ]
     if s["tau_ff_max_error_Nm"] is not None:
         lines.append(f"  feedforward reproduced: max |tau_id - tau_ff| = {s['tau_ff_max_error_Nm']:.2e} N m")
-    err = s["contact_force_error_rms_N"]
+    err = {k: v for k, v in s["contact_force_error_rms_N"].items() if k != "est"}
+    lines.append(f"  force estimate (est): {s.get('force_estimator')}; time per frame (us): "
+                 + "  ".join(f"{k} {v:.0f}" for k, v in (s.get("estimator_us_per_frame") or {}).items()))
     if any(v is not None for v in err.values()):
         lines.append("  contact force error vs ground truth, per-foot RMS (N): "
                      + "  ".join(f"{k} {_num(v)}" for k, v in err.items()))
+    feas = s.get("feasibility")
+    if feas:
+        bad = {k: c["frames_violated"] for k, c in feas["checks"].items() if c["frames_violated"]}
+        cone = "" if feas["cone_checked"] else " (no friction coefficient: cone not checked)"
+        lines.append("  feasibility, frames violating: " + (", ".join(f"{k} {v}" for k, v in bad.items()) or "none")
+                     + cone)
     lines.append(f"  contacts: |J_C v| rms {_num(s['contact_velocity_rms_mps'])} m/s, "
                  f"|J_C qdd_des + Jdot v| rms {_num(s['constraint_acc_rms_mps2'])} m/s^2")
     lines.append(f"  numerics: max cond(S_u Q^T S^T) {_num(s['max_cond_A'])}, "

@@ -45,6 +45,7 @@ NOISE = ExportNoise(q_rad=2e-4, v_radps=0.02, tau_Nm=0.5, seed=1)
 # (both feet down) by the ground's compliance.
 STEPPING_EST_BOUND, STEPPING_EQ6_BOUND = 0.03, 0.035  # measured 0.020, 0.024
 SQUAT_EST_BOUND = 0.001  # measured 0.0003
+SOLVER_GAP_N = 1e-7  # the feasible projection's interior-point tolerance, 1e-10 of a frame's ~1e3 N scale
 NOISY_STEPPING_EST_BOUND, NOISY_SQUAT_EST_BOUND = 0.035, 0.02  # measured 0.023, 0.015
 CONTACT_AGREEMENT = 0.98  # the issue's: the contact set of 98% of the frames
 
@@ -83,7 +84,7 @@ def test_stepping_copies_find_the_contacts_and_forces_in_every_format(logs, step
     for fmt, (_, table, summary) in stepping_copies.items():
         c = compare_with_truth(logs["stepping"], table, FEET, EPOCH_NS)
         assert c.agreement >= CONTACT_AGREEMENT, (fmt, c.agreement)
-        assert c.rms_fraction("est") <= STEPPING_EST_BOUND, (fmt, c.rms_fraction("est"))
+        assert c.rms_fraction("eq17_smooth") <= STEPPING_EST_BOUND, (fmt, c.rms_fraction("eq17_smooth"))
         assert c.rms_fraction("eq6") <= STEPPING_EQ6_BOUND, (fmt, c.rms_fraction("eq6"))
         rl = summary["robot_log"]
         assert rl["contacts"] == {f: "forces from the joint efforts" for f in FEET}
@@ -105,11 +106,11 @@ def test_squat_copy_recovers_the_forces_and_the_applied_torques(logs, tmp_path):
     table, summary = _replay(path, tmp_path / "squat")
     c = compare_with_truth(logs["squat"], table, FEET, EPOCH_NS)
     assert c.agreement == 1.0
-    assert c.rms_fraction("est") <= SQUAT_EST_BOUND, c.rms_fraction("est")
+    assert c.rms_fraction("eq17_smooth") <= SQUAT_EST_BOUND, c.rms_fraction("eq17_smooth")
     assert max(summary["tau_residual_rms_Nm"].values()) < 0.2, summary["tau_residual_rms_Nm"]
     assert [col for col in table if col.startswith("tau_residual_")] == [
         f"tau_residual_{j}_Nm" for j in summary["tau_residual_rms_Nm"]]
-    assert {f"f_est_{f}_m{a}_Nm" for f in FEET for a in "xyz"} <= set(table)  # 6-D feet: the moments too
+    assert {f"f_eq17_smooth_{f}_m{a}_Nm" for f in FEET for a in "xyz"} <= set(table)  # 6-D feet: the moments too
 
 
 @pytest.mark.slow
@@ -122,7 +123,7 @@ def test_noisy_copies_stay_within_the_noisy_bounds(logs, tmp_path, log, bound):
     table, _ = _replay(path, tmp_path / log)
     c = compare_with_truth(logs[log], table, FEET, EPOCH_NS)
     assert c.agreement >= CONTACT_AGREEMENT, c.agreement
-    assert c.rms_fraction("est") <= bound, c.rms_fraction("est")
+    assert c.rms_fraction("eq17_smooth") <= bound, c.rms_fraction("eq17_smooth")
 
 
 def test_batches_of_any_size_give_the_same_replay(stepping_copies):
@@ -134,9 +135,14 @@ def test_batches_of_any_size_give_the_same_replay(stepping_copies):
         config = ReplayConfig(batch_frames=frames, robot=RobotLogOptions(profile=BIPED_PROFILE))
         with open_source(path, config.robot) as src:
             tables.append(pd.concat([b.table for b in replay_frames(src, config)], ignore_index=True))
-    pd.testing.assert_frame_equal(tables[0].drop(columns=[c for c in tables[0] if c.startswith("jump")]),
-                                  tables[1].drop(columns=[c for c in tables[1] if c.startswith("jump")]),
-                                  check_exact=False, rtol=0, atol=1e-9)
+    exact = [c for c in tables[0] if not c.startswith(("jump", "f_feasible_", "f_err_feasible", "feasible_"))]
+    pd.testing.assert_frame_equal(tables[0][exact], tables[1][exact], check_exact=False, rtol=0, atol=1e-9)
+    # the feasible projection is a cone program over a batch's infeasible frames at once: the interior-point
+    # solver's gap tolerance (1e-10 of each frame's scale, ~1e3 N) is what two batchings can differ by
+    solved = [c for c in tables[0] if c.startswith(("f_feasible_", "f_err_feasible", "feasible_"))]
+    assert solved
+    pd.testing.assert_frame_equal(tables[0][solved], tables[1][solved], check_exact=False, rtol=0,
+                                  atol=SOLVER_GAP_N)
 
 
 def test_fbid_log_read_by_its_standard_topics(logs, tmp_path):
@@ -145,7 +151,7 @@ def test_fbid_log_read_by_its_standard_topics(logs, tmp_path):
     table, summary = _replay(logs["squat"], tmp_path / "as_ros", source="ros")
     assert summary["robot_log"]["base"]["linear_velocity"] == "twist /base/twist"
     c = compare_with_truth(logs["squat"], table, FEET, 0)
-    assert c.agreement == 1.0 and c.rms_fraction("est") <= SQUAT_EST_BOUND
+    assert c.agreement == 1.0 and c.rms_fraction("eq17_smooth") <= SQUAT_EST_BOUND
 
 
 def test_inspect_names_roles_rates_and_what_is_missing(stepping_copies, capsys):
