@@ -2,8 +2,9 @@
 
 The frames are what the replay computes (:func:`~pipeline.replay.run.replay_frames`'s inputs): the source's ``q``,
 ``v`` (a robot log's estimated base state), the acceleration (a robot log's smoothing derivative ``FrameBatch.qdd``,
-else the forward difference of the logged velocities over the control period, :func:`~pipeline.replay.steps.
-measured_acceleration`: never ``qdd_des``, which is what the controller wanted, not what happened), the applied
+else the forward difference of the logged velocities over the control period, :func:`~pipeline.dynamics.estimators.
+forward_difference_acceleration`, the replay's ``eq17-diff``: never ``qdd_des``, which is what the controller
+wanted, not what happened), the applied
 torques, and the replay's contact set per frame (:func:`~pipeline.replay.steps.contact_sets`); eq 15's decomposition
 and projector come from :func:`~pipeline.dynamics.inverse_dynamics`.
 
@@ -23,7 +24,8 @@ pairing below: measured on ``biped_stepping``, 0.05 s left 4x the held-out resid
 position limit (a hard stop's torque is in no model; the same time guard), a push (an external force on the robot
 the equations do not have; :data:`EVENT_GUARD_S` around it) or a stumble (a swing foot touching), and from
 :data:`FALL_GUARD_S` before a fall on (the robot lies on other bodies than its feet). Events the source knows before
-the pass (an fbid log's) are used; contact switches and limits are found in the frames as they stream.
+the pass (an fbid log's) are used; contact switches and limits are found in each batch and its context (the frames
+within the guard before and after it, :func:`~pipeline.replay.window.windows`).
 
 Contacts are conservative: a log with ground truth (a simulation) also counts a foot as in contact whenever one of
 its truth points presses (above the replay's ``truth_contact_threshold_N``), even if the controller believed it in
@@ -33,7 +35,6 @@ swing. An extra contact only removes equations; a missing one (a swing foot scuf
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -43,7 +44,9 @@ from ..dynamics.decomposition import inverse_dynamics
 from ..errors import FbidError, InputError
 from ..io.source import FrameBatch, FrameSource
 from ..replay.context import ReplayContext
-from ..replay.steps import ContactSets, contact_sets, measured_acceleration
+from ..dynamics.estimators import forward_difference_acceleration
+from ..replay.steps import ContactSets, contact_sets
+from ..replay.window import BatchWindow, ContextSpan, windows
 from .accumulate import RowFactor
 from .regressor import projected_rows
 from .solve import JACKKNIFE_BLOCKS
@@ -108,12 +111,15 @@ def _event_intervals(source: FrameSource) -> list[tuple[int, int, str]]:
     return out
 
 
-def _switch_times(active: np.ndarray, t_ns: np.ndarray, prev: np.ndarray | None) -> list[int]:
-    """Stamps of the frames whose contact flags differ from the frame before (``prev``: the last flags before)."""
-    rows = active if prev is None else np.concatenate([prev[None], active])
-    stamps = t_ns if prev is None else np.concatenate([t_ns[:1], t_ns])
-    changed = np.any(rows[1:] != rows[:-1], axis=1)
-    return [int(t) for t in stamps[1:][changed]]
+def _switch_times(active: np.ndarray, t_ns: np.ndarray) -> np.ndarray:
+    """Stamps of the frames whose contact flags differ from the frame before."""
+    return t_ns[1:][np.any(active[1:] != active[:-1], axis=1)]
+
+
+def _near(t_ns: np.ndarray, stamps: np.ndarray, guard_ns: int) -> np.ndarray:
+    """``(F,)`` whether a stamp of ``stamps`` (sorted) is within ``guard_ns`` of each ``t_ns``."""
+    return np.searchsorted(stamps, t_ns - guard_ns, side="left") < np.searchsorted(stamps, t_ns + guard_ns,
+                                                                                    side="right")
 
 
 class _Pass:
@@ -123,8 +129,6 @@ class _Pass:
         self.ctx, self.out, self.first_test, self.friction, self.alpha = ctx, out, first_test, friction, alpha
         self.index = 0  # stream position of the batch's first frame
         self.intervals: list[tuple[int, int, str]] = []
-        self.switches: list[int] = []
-        self.limits: list[int] = []
         pm = ctx.model.model
         self.lower, self.upper = pm.lowerPositionLimit[7:], pm.upperPositionLimit[7:]
         log = ctx.log
@@ -145,56 +149,47 @@ class _Pass:
         active = batch.contact_active | ((touching.astype(int) @ self.truth_to_contact.astype(int)) > 0)
         return contact_sets(self.ctx, replace(batch, contact_active=active))
 
-    def watch(self, batch: FrameBatch, prev_flags: np.ndarray | None) -> np.ndarray:
-        """Note the contact switches (of the replay's contact flags and of the conservative ones) and the frames at a
-        joint limit of ``batch`` (before its frames are used); returns its last flags."""
-        raw = contact_sets(self.ctx, batch).active
-        flags = self.contacts(batch).active
-        both = np.concatenate([flags, raw], axis=1)  # a switch of the replay's flags, or of the truth's
-        self.switches += _switch_times(both, batch.t_ns, prev_flags)
-        qj = batch.q[:, 7:]
-        near = np.any((qj - self.lower < LIMIT_MARGIN_RAD) | (self.upper - qj < LIMIT_MARGIN_RAD), axis=1)
-        self.limits += [int(t) for t in batch.t_ns[near]]
-        return both[-1]
-
-    def reasons(self, t_ns: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """``(F,)`` object array: why each frame is left out (``""``: kept)."""
+    def reasons(self, window: BatchWindow, qdd: np.ndarray) -> np.ndarray:
+        """``(F,)`` object array: why each frame of the window's batch is left out (``""``: kept). Switches (of the
+        replay's contact flags or the conservative ones) and joints at a limit are looked for in the window's
+        context too."""
+        frames, t_ns = window.frames, window.batch.t_ns
         why = np.full(len(t_ns), "", dtype=object)
         g = int(SWITCH_GUARD_S * 1e9)
-        for t in self.switches:
-            why[(why == "") & (np.abs(t_ns - t) <= g)] = "contact_switch"
-        lim = np.asarray(self.limits, dtype=np.int64)
-        if lim.size:
-            near = np.searchsorted(lim, t_ns - g, side="left") < np.searchsorted(lim, t_ns + g, side="right")
-            why[(why == "") & near] = "joint_limit"
+        flags = np.concatenate([self.contacts(frames).active, contact_sets(self.ctx, frames).active], axis=1)
+        why[_near(t_ns, _switch_times(flags, frames.t_ns), g)] = "contact_switch"
+        qj = frames.q[:, 7:]
+        at_limit = np.any((qj - self.lower < LIMIT_MARGIN_RAD) | (self.upper - qj < LIMIT_MARGIN_RAD), axis=1)
+        why[(why == "") & _near(t_ns, frames.t_ns[at_limit], g)] = "joint_limit"
         for lo, hi, reason in self.intervals:
             why[(why == "") & (t_ns >= lo) & (t_ns <= hi)] = reason
         why[(why == "") & ~np.all(np.isfinite(qdd), axis=1)] = "no_acceleration"
         return why
 
-    def effective_state(self, batch: FrameBatch, nxt: FrameBatch | None) -> FrameBatch:
-        """The frames' states advanced by ``alpha`` of the control period (module docstring): ``q`` along the
+    def effective_state(self, window: BatchWindow) -> FrameBatch:
+        """The batch's states advanced by ``alpha`` of the control period (module docstring): ``q`` along the
         geodesic to the next frame's (``pinocchio.interpolate``), ``v`` linearly (the log's last frame stays)."""
+        batch = window.batch
         if self.alpha == 0.0:
             return batch
-        q1 = np.concatenate([batch.q[1:], nxt.q[:1] if nxt is not None else batch.q[-1:]])
-        v1 = np.concatenate([batch.v[1:], nxt.v[:1] if nxt is not None else batch.v[-1:]])
+        frames, at = window.frames, window.at
+        nxt = np.minimum(at + 1, frames.n_frames - 1)
         pm = self.ctx.model.model
-        q = np.array([pin.interpolate(pm, a, b, self.alpha) for a, b in zip(batch.q, q1, strict=True)])
-        return replace(batch, q=q, v=batch.v + self.alpha * (v1 - batch.v))
+        q = np.array([pin.interpolate(pm, frames.q[i], frames.q[j], self.alpha) for i, j in zip(at, nxt, strict=True)])
+        return replace(batch, q=q, v=batch.v + self.alpha * (frames.v[nxt] - batch.v))
 
-    def add(self, batch: FrameBatch, nxt: FrameBatch | None) -> None:
-        """Rows of the kept frames of ``batch`` (``nxt``: the batch after it, for its acceleration)."""
-        out = self.out
+    def add(self, window: BatchWindow) -> None:
+        """Rows of the kept frames of the window's batch."""
+        out, batch = self.out, window.batch
         if batch.tau is None:
             raise InputError(f"{self.ctx.log.source}: the log has no joint efforts (torques): nothing to identify "
                              "inertial parameters from")
         if batch.qdd is not None:
             qdd = batch.qdd
         else:
-            qdd = measured_acceleration(batch, nxt)
-            batch = self.effective_state(batch, nxt)
-        why = self.reasons(batch.t_ns, qdd)
+            qdd = forward_difference_acceleration(window.frames.t_ns, window.frames.v, window.at)
+        why = self.reasons(window, qdd)
+        batch = batch if batch.qdd is not None else self.effective_state(window)
         for reason in np.unique(why[why != ""]):
             out.frames[str(reason)] += int(np.sum(why == reason))
         pos = self.index + np.arange(batch.n_frames)
@@ -236,16 +231,6 @@ class _Pass:
         out.qd_sq += np.sum(v[:, 6:] ** 2, axis=0)
 
 
-def _lookahead(batches: Iterator[FrameBatch]) -> Iterator[tuple[FrameBatch, FrameBatch | None]]:
-    prev = next(batches, None)
-    for cur in batches:
-        assert prev is not None
-        yield prev, cur
-        prev = cur
-    if prev is not None:
-        yield prev, None
-
-
 def difference_time(source: FrameSource) -> float:
     """``alpha``: where in the control period the forward difference of an fbid log's velocities is the
     acceleration, as a fraction of the period (module docstring): ``(n - 1) / (2 n)`` for ``n`` simulation steps per
@@ -268,11 +253,7 @@ def collect(source: FrameSource, ctx: ReplayContext, n_frames: int, holdout: flo
     first_test = int(np.floor((1.0 - holdout) * n_frames))
     p = _Pass(ctx, out, first_test, friction, difference_time(source))
     p.intervals = _event_intervals(source)
-    prev_flags: np.ndarray | None = None
-    for k, (batch, nxt) in enumerate(_lookahead(source.batches(batch_frames))):
-        if k == 0:
-            prev_flags = p.watch(batch, None)
-        if nxt is not None:  # the next batch's switches and limits guard this batch's last frames
-            prev_flags = p.watch(nxt, prev_flags)
-        p.add(batch, nxt)
+    span = ContextSpan(frames=1, seconds=SWITCH_GUARD_S)
+    for window in windows(source.batches(batch_frames), span, span):
+        p.add(window)
     return out
