@@ -27,7 +27,7 @@ BUFFER_ROWS = 4096  # rows waiting before they are folded into R
 def qr_r(stack: np.ndarray) -> np.ndarray:
     """``R`` of the QR decomposition of ``stack`` (one BLAS thread: see the module docstring)."""
     with threadpool_limits(limits=1, user_api="blas"):
-        return np.linalg.qr(stack, mode="r")
+        return np.asarray(np.linalg.qr(stack, mode="r"))
 
 
 @dataclass

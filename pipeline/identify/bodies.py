@@ -12,12 +12,8 @@ own ``<inertial>`` elements) is kept as the URDF has it, and only the body's own
 
 **Physical consistency** (Wensing, Kim & Slotine 2018): ``pi`` is the parameter vector of some mass distribution
 exactly when its *pseudo-inertia* ``J(pi) = [[Sigma, h], [h^T, m]]`` (``Sigma = tr(I)/2 I_3 - I``, ``h = m c``) is
-positive definite: positive mass, positive-definite rotational inertia at the CoM, triangle inequalities.
-
-**Log-Cholesky** (Rucker & Wensing 2022): ``J = U U^T`` with ``U = e^alpha [[e^d1, s12, s13, t1], [0, e^d2, s23,
-t2], [0, 0, e^d3, t3], [0, 0, 0, 1]]`` maps ``theta = (alpha, d1, d2, d3, s12, s23, s13, t1, t2, t3)`` in R^10
-one-to-one onto the positive-definite pseudo-inertias (Pinocchio's ``LogCholeskyParameters``): any ``theta`` is a
-physical body, so an unconstrained solver over ``theta`` keeps every body consistent.
+positive definite: positive mass, positive-definite rotational inertia at the CoM, triangle inequalities. ``J`` is
+linear in ``pi``, so consistency is a linear matrix inequality (:mod:`.solve`).
 
 **Metric.** A deviation ``dpi`` from the prior is measured by ``z = G dpi``, the independent entries of
 ``L0^-1 J(dpi) L0^-T`` (``J0 = L0 L0^T``, off-diagonal entries times sqrt 2), so ``|z|^2 = tr(J0^-1 J(dpi) J0^-1
@@ -37,12 +33,11 @@ import pinocchio as pin
 
 from ..errors import ModelError
 
-__all__ = ["PARAMETER_NAMES", "Body", "body_list", "log_cholesky", "metric", "pseudo_inertia", "urdf_inertials"]
+__all__ = ["PARAMETER_NAMES", "Body", "body_list", "metric", "pseudo_inertia", "urdf_inertials"]
 
 PARAMETER_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
 _IU = np.triu_indices(4)
 _SYM_WEIGHT = np.where(_IU[0] == _IU[1], 1.0, math.sqrt(2.0))
-_FLIP = np.eye(4)[::-1]
 
 
 def pseudo_inertia(pi: np.ndarray) -> np.ndarray:
@@ -80,20 +75,6 @@ def metric(prior: np.ndarray) -> np.ndarray:
     Li = np.linalg.inv(L)
     M = np.einsum("ab,bcn,dc->adn", Li, _J_BASIS, Li)  # (4, 4, 10): L^-1 J(e_i) L^-T
     return M[_IU[0], _IU[1], :] * _SYM_WEIGHT[:, None]
-
-
-def log_cholesky(pi: np.ndarray) -> np.ndarray:
-    """``theta (10,)`` of a physically consistent ``pi`` (the inverse of Pinocchio's ``LogCholeskyParameters``):
-    ``J = U U^T`` with ``U`` upper triangular, from the Cholesky factor of ``J`` with its rows and columns reversed."""
-    J = pseudo_inertia(pi)
-    try:
-        L = np.linalg.cholesky(_FLIP @ J @ _FLIP)
-    except np.linalg.LinAlgError:
-        raise ModelError("parameters are not physically consistent (pseudo-inertia not positive definite)") from None
-    U = _FLIP @ L @ _FLIP
-    e_alpha = U[3, 3]
-    U = U / e_alpha
-    return np.array([math.log(e_alpha), *np.log(np.diag(U)[:3]), U[0, 1], U[1, 2], U[0, 2], *U[:3, 3]])
 
 
 @dataclass(frozen=True)

@@ -73,9 +73,9 @@ def calibrate(logs: Sequence[str | Path], config: IdentifyConfig, out: str | Pat
     res = identify(logs, config, progress)
     s = summary(res)
     urdf_text = calibrated_urdf(res)
-    write_text_atomic(outputs["urdf"], urdf_text)
+    write_text_atomic(Path(out), urdf_text)
     if outputs["report"] is not None:
-        write_text_atomic(outputs["report"], markdown(s, str(outputs["urdf"])))
+        write_text_atomic(outputs["report"], markdown(s, str(out)))
     if outputs["summary"] is not None:
         write_text_atomic(outputs["summary"], json.dumps(_json_safe(s), indent=1) + "\n")
     return res, s

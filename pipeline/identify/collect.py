@@ -20,7 +20,8 @@ Frames are split by time: the first ``1 - holdout`` of the log's frames train (i
 contiguous blocks), the rest are held out. Frames where the rigid-body model with the logged contacts cannot hold
 are left out, counted by reason: no acceleration (the last frame), a contact switch within :data:`SWITCH_GUARD_S`
 (the contact instant is uncertain, the smoothing spreads it, and an impact's fast transient breaks the difference
-pairing below: measured on ``biped_stepping``, 0.05 s left 4x the held-out residual's error of 0.1 s), a joint within :data:`LIMIT_MARGIN_RAD` of a
+pairing below: measured on ``biped_stepping``, 0.05 s left 4x the held-out residual's error of 0.1 s), a joint
+within :data:`LIMIT_MARGIN_RAD` of a
 position limit (a hard stop's torque is in no model; the same time guard), a push (an external force on the robot
 the equations do not have; :data:`EVENT_GUARD_S` around it) or a stumble (a swing foot touching), and from
 :data:`FALL_GUARD_S` before a fall on (the robot lies on other bodies than its feet). Events the source knows before
@@ -41,17 +42,18 @@ import numpy as np
 import pinocchio as pin
 
 from ..dynamics.decomposition import inverse_dynamics
+from ..dynamics.estimators import forward_difference_acceleration
 from ..errors import FbidError, InputError
 from ..io.source import FrameBatch, FrameSource
 from ..replay.context import ReplayContext
-from ..dynamics.estimators import forward_difference_acceleration
 from ..replay.steps import ContactSets, contact_sets
 from ..replay.window import BatchWindow, ContextSpan, windows
 from .accumulate import RowFactor
 from .regressor import projected_rows
 from .solve import JACKKNIFE_BLOCKS
 
-__all__ = ["EVENT_GUARD_S", "FALL_GUARD_S", "LIMIT_MARGIN_RAD", "SWITCH_GUARD_S", "LogRows", "collect", "difference_time"]
+__all__ = ["EVENT_GUARD_S", "FALL_GUARD_S", "LIMIT_MARGIN_RAD", "SWITCH_GUARD_S", "LogRows", "collect",
+           "difference_time"]
 
 SWITCH_GUARD_S = 0.1  # frames this close to a contact switch (or to a joint at its limit) are left out
 LIMIT_MARGIN_RAD = 2e-3  # a joint this close to a position limit (rad, or m) may be on its hard stop

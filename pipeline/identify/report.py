@@ -77,15 +77,15 @@ def _friction(res: IdentificationResult) -> dict[str, Any]:
         return {}
     n = len(space.joints)
     x, cov = res.solution.x[space.n_pi :], res.solution.cov_x[space.n_pi :, space.n_pi :]
-    coords = space.friction_coords()
     out: dict[str, Any] = {}
     for j, name in enumerate(space.joints):
         entry = {}
         for kind, k in (("coulomb_Nm", j), ("viscous_Nms_per_rad", n + j)):
-            share = res.subspaces.shares(np.eye(space.n_z)[coords[k]])["identified"]
-            ident = share >= IDENTIFIED_SHARE
+            c = space.friction_coord(k)
+            share = 0.0 if c is None else res.subspaces.shares(np.eye(space.n_z)[c])["identified"]
             entry[kind] = {"identified_value": float(x[k]), "std": float(np.sqrt(max(cov[k, k], 0.0))),
-                           "is_identified": ident, "identified_share": share}
+                           "is_identified": share >= IDENTIFIED_SHARE, "identified_share": share,
+                           "held_at_zero": c is None}
         out[name] = entry
     return out
 
@@ -116,8 +116,7 @@ def summary(res: IdentificationResult) -> dict[str, Any]:
         "joint_residual_Nm": res.joint_residuals(),
         "bodies": [_body(res, i) for i in range(len(res.space.bodies))],
         "friction_parameters": _friction(res),
-        "solver": {"message": sol.message, "converged": sol.converged, "iterations": sol.iterations,
-                   "data_misfit": sol.data_misfit},
+        "solver": {"message": sol.message, "constrained": sol.constrained, "data_misfit": sol.data_misfit},
     }
 
 
@@ -173,14 +172,16 @@ def _identifiability_md(s: Mapping[str, Any]) -> list[str]:
          f"): **{i['identified']} identified** combinations (the log's base parameters; condition "
          f"{_f(i['condition'], '.3g')} in metric coordinates, row noise {_f(i['row_sigma_Nm'], '.3g')} N m), "
          f"{i['not_excited']} not excited by this motion (their estimate's deviation above {i['identified_std']}, "
-         f"a tenth of the prior's {i['prior_std']}: the prior is kept), {i['hidden_by_contact']} hidden by the contacts "
+         f"1/{i['prior_std'] / i['identified_std']:.0f} of the prior's {i['prior_std']}: the prior is kept), "
+         f"{i['hidden_by_contact']} hidden by the contacts "
          f"(a foot in contact in every frame: its wrench is a contact force), {i['structural']} structural (no motion "
          "shows them). Per body, dimensions of its 10:", "",
          "| link | identified | not excited | hidden by contact | structural |", "|---|---|---|---|---|"]
     for b in s["bodies"]:
         dm = b["dimensions"]
         L.append(f"| {b['link']} | {dm['identified']:.1f} | {dm['not_excited']:.1f} | {dm['hidden_by_contact']:.1f} | "
-                 f"{dm['structural']:.1f} |" if b["identified"] else f"| {b['link']} | massless in the prior: kept | | | |")
+                 f"{dm['structural']:.1f} |" if b["identified"]
+                 else f"| {b['link']} | massless in the prior: kept | | | |")
     return [*L, ""]
 
 
@@ -199,12 +200,13 @@ def _parameters_md(s: Mapping[str, Any]) -> list[str]:
         L += ["", "Joint friction (`tau_f = F_c tanh(qd / 0.02) + F_v qd`, both >= 0):", "",
               "| joint | Coulomb F_c (N m) | viscous F_v (N m s/rad) |", "|---|---|---|"]
         for j, v in fr.items():
-            cells = [(f"**{_f(q['identified_value'])} +- {_f(q['std'], '.2g')}**" if q["is_identified"] else
+            cells = [("0 (held: the data asked for a negative value)" if q["held_at_zero"] else
+                      f"**{_f(q['identified_value'])} +- {_f(q['std'], '.2g')}**" if q["is_identified"] else
                       f"{_f(q['identified_value'])} +- {_f(q['std'], '.2g')}") for q in v.values()]
             L.append(f"| {j} | {cells[0]} | {cells[1]} |")
     so = s["solver"]
-    return [*L, "", f"Solver: {so['message']} ({so['iterations']} iterations; misfit of the identified directions "
-            f"{_f(so['data_misfit'], '.3g')} standard deviations RMS).", ""]
+    return [*L, "", f"Solution: {so['message']} (misfit of the identified directions {_f(so['data_misfit'], '.3g')} "
+            "of their standard deviations, RMS).", ""]
 
 
 def markdown(s: Mapping[str, Any], urdf: str | None = None) -> str:

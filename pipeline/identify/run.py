@@ -35,6 +35,10 @@ from .solve import Directions, ParameterSpace, Solution, Subspaces, analyse, sol
 __all__ = ["IdentificationResult", "IdentifyConfig", "Prior", "identify"]
 
 REFERENCE_STATES = 3  # random states per contact set for the reference null spaces: this many x the needed rows
+#: Rounds of holding at zero the friction parameters the data ask to be negative (an artefact: friction takes up
+#: whatever is proportional to the joint velocity or its sign, such as a slightly mistimed acceleration) and
+#: refitting the rest; a held parameter stays held, so the rounds end.
+MAX_FRICTION_ROUNDS = 4
 _KINEMATICS_ATOL = 1e-9  # m / rad: joint placements of the prior and a log's model must agree to this
 
 
@@ -197,7 +201,14 @@ def _identify(logs: Sequence[str | Path], config: IdentifyConfig,
     flight = reference_rows(prior.model, [()], config.friction, REFERENCE_STATES * need)
     contact = reference_rows(prior.model, sets, config.friction, REFERENCE_STATES * need)
     say(f"{used} training frames, {space.n_z} parameters, {len(sets)} contact sets")
-    subspaces, directions = analyse(space, [b for lr in rows for b in lr.train], flight, contact)
+    blocks = [b for lr in rows for b in lr.train]
+    subspaces, directions = analyse(space, blocks, flight, contact)
+    for _ in range(MAX_FRICTION_ROUNDS):  # friction the data ask to be negative: held at 0, the rest refit
+        negative = space.negative_friction(directions.D[:, directions.identified] @ directions.w[directions.identified])
+        if not negative.any():
+            break
+        space = space.with_fixed(negative)
+        subspaces, directions = analyse(space, blocks, flight, contact)
     solution = solve(space, directions)
     if not np.all(np.isfinite(solution.x)):
         raise ModelError("the identification did not converge to finite parameters")

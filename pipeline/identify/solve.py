@@ -16,14 +16,21 @@ data say ``|R11 T z - c|^2`` with ``c = r12 - R11 x0``.
    deviation is the larger of the block jackknife over :data:`JACKKNIFE_BLOCKS` contiguous time blocks of the
    training frames (robust to errors correlated in time, such as model error, smoothing, unmodelled friction) and
    the white-noise value ``sigma / s_i``. A direction is *identified* when that deviation is below
-   :data:`IDENTIFIED_STD` (10x tighter than the prior's :data:`PRIOR_STD`); the others are *not excited* by this motion
+   :data:`IDENTIFIED_STD` (50x tighter than the prior's :data:`PRIOR_STD`); the others are *not excited* by this motion
    (standing still leaves every inertia unexcited), and the data is not used along them: no noise becomes parameters.
-3. **The solution** minimises ``sum_id ((u_i^T z - w_i) / std_i)^2 + |P_perp z|^2 / PRIOR_STD^2`` (``P_perp``: the
-   projector off the identified directions; the prior holds only where the data does not) over physically consistent
-   bodies, each parametrised by log-Cholesky (:mod:`.bodies`), friction ``phi >= 0`` by bounds, with SciPy's
-   trust-region least squares and the analytic Jacobian. The objective is convex in ``pi`` on the (convex) set of
-   positive-definite pseudo-inertias, and log-Cholesky is a diffeomorphism onto that set, so a stationary point is the
-   global minimum; where the data ask for an inconsistent body (a negative mass), the solution stops at the boundary.
+   The jackknife sees the scatter between blocks, not an error common to all of them (an unmodelled force, noise in
+   the regressor itself): measured on simulated logs with a known truth, identified estimates were off by up to 5 of
+   their deviations (10 with sensor noise while standing), hence the tight threshold (a 0.05 threshold let
+   directions 0.2 off through). A direction that only one short event excites is not identified either (leaving its
+   block out leaves nothing): that is what :data:`JACKKNIFE_BLOCKS` trades against the blocks' length.
+3. **The solution** is the data along the identified directions and the prior exactly along the others, ``z* =
+   sum_id w_i u_i``, when every body of it is physically consistent and friction is non-negative. Otherwise it is the
+   consistent ``z`` nearest to ``z*`` in units of the identified directions' deviations, the others still at the
+   prior: ``z = z* + sum_id std_i v_i u_i`` with the least ``|v|^2`` subject to each free body's pseudo-inertia
+   being positive semidefinite (above :data:`CONSISTENCY_MARGIN` of its prior's: strictly physical) and friction
+   ``>= 0``, a linear matrix inequality (Wensing, Kim & Slotine 2018) per body: a convex problem, solved to its global
+   minimum by Clarabel's interior-point method. Where the data ask for an inconsistent body (a negative mass, noise),
+   the solution stops at the boundary of the consistent set and the misfit says by how much.
 """
 
 from __future__ import annotations
@@ -32,55 +39,64 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
-from scipy.optimize import least_squares, lsq_linear
+import scipy.sparse as sp
 
+from ..errors import ModelError
 from .accumulate import RowFactor
-from .bodies import Body, log_cholesky, metric, pseudo_inertia
+from .bodies import Body, metric, pseudo_inertia
 
-__all__ = ["IDENTIFIED_STD", "JACKKNIFE_BLOCKS", "PRIOR_STD", "REFERENCE_RTOL", "Directions", "ParameterSpace",
-           "Solution", "Subspaces", "analyse", "solve"]
+__all__ = ["CONSISTENCY_MARGIN", "IDENTIFIED_STD", "JACKKNIFE_BLOCKS", "PRIOR_STD", "REFERENCE_RTOL", "Directions",
+           "ParameterSpace", "Solution", "Subspaces", "analyse", "solve"]
 
 PRIOR_STD = 0.5  # the prior's standard deviation per metric coordinate: a URDF trusted to about 50 %
-IDENTIFIED_STD = 0.05  # a direction the data determine to this (10x the prior's) is identified
+IDENTIFIED_STD = 0.01  # a direction the data determine to this (50x tighter than the prior) is identified
 #: Identified directions' deviations are taken at least this: a direction the (simulated) data fit exactly does not
 #: make the solve ill-conditioned; its estimate moves by at most this, about 1 ppm of the body.
 STD_FLOOR = 1e-6
 #: Reference singular values (metric coordinates, random states) below this fraction of the largest are structural
 #: zeros. Measured on the biped: the smallest physical one 3e-6, the largest zero 1e-16.
 REFERENCE_RTOL = 1e-10
-JACKKNIFE_BLOCKS = 10
-MAX_EVALUATIONS = 400  # of the nonlinear solve (a body at the consistency boundary)
+JACKKNIFE_BLOCKS = 20
+CONSISTENCY_MARGIN = 1e-6  # a constrained body's pseudo-inertia stays above this fraction of its prior's
 
 
 @dataclass(frozen=True)
 class ParameterSpace:
     """``x = x0 + T z`` (module docstring): ``x0 (P,)``, ``T (P, Pz)``; ``bodies``, ``free`` (indices of the identified
-    bodies, 10 coordinates of ``z`` each in this order), then ``2 n`` friction coordinates if ``friction``."""
+    bodies, 10 coordinates of ``z`` each in this order), then one coordinate per friction parameter that is not
+    ``fixed`` at zero (``2 n`` parameters, Coulomb then viscous by joint, if ``friction``)."""
 
     bodies: tuple[Body, ...]
     joints: tuple[str, ...]
     free: tuple[int, ...]
     friction: bool
     friction_scale: np.ndarray  # (2n,) s_j: N m (Coulomb), N m s / rad (viscous)
+    friction_fixed: np.ndarray  # (2n,) bool: held at 0 (the data asked for a negative value)
     G: tuple[np.ndarray, ...]  # (10, 10) metric of each free body
     x0: np.ndarray
     T: np.ndarray
 
     @classmethod
-    def build(cls, bodies: Sequence[Body], joints: Sequence[str], friction_scale: np.ndarray | None) -> ParameterSpace:
+    def build(cls, bodies: Sequence[Body], joints: Sequence[str], friction_scale: np.ndarray | None,
+              friction_fixed: np.ndarray | None = None) -> ParameterSpace:
         free = tuple(i for i, b in enumerate(bodies) if b.free)
         G = tuple(metric(bodies[i].own) for i in free)
         n_pi = 10 * len(bodies)
-        n_f = 0 if friction_scale is None else len(friction_scale)
-        T = np.zeros((n_pi + n_f, 10 * len(free) + n_f))
+        scale = np.zeros(0) if friction_scale is None else np.asarray(friction_scale, dtype=float)
+        fixed = np.zeros(scale.size, dtype=bool) if friction_fixed is None else np.asarray(friction_fixed, bool)
+        n_f = int(np.count_nonzero(~fixed))
+        T = np.zeros((n_pi + scale.size, 10 * len(free) + n_f))
         for k, (i, g) in enumerate(zip(free, G, strict=True)):
             T[10 * i : 10 * i + 10, 10 * k : 10 * k + 10] = np.linalg.inv(g)
-        if friction_scale is not None:
-            T[n_pi:, 10 * len(free) :] = np.diag(friction_scale)
-        x0 = np.concatenate([np.concatenate([b.prior for b in bodies]), np.zeros(n_f)])
-        scale = np.zeros(0) if friction_scale is None else np.asarray(friction_scale, dtype=float)
-        return cls(tuple(bodies), tuple(joints), free, friction_scale is not None, scale, G, x0, T)
+        rows = n_pi + np.flatnonzero(~fixed)
+        T[rows, 10 * len(free) + np.arange(n_f)] = scale[~fixed]
+        x0 = np.concatenate([np.concatenate([b.prior for b in bodies]), np.zeros(scale.size)])
+        return cls(tuple(bodies), tuple(joints), free, friction_scale is not None, scale, fixed, G, x0, T)
+
+    def with_fixed(self, fixed: np.ndarray) -> ParameterSpace:
+        """The same space with the friction parameters ``fixed`` (more) held at zero."""
+        return ParameterSpace.build(self.bodies, self.joints, self.friction_scale if self.friction else None,
+                                    self.friction_fixed | fixed)
 
     @property
     def n_pi(self) -> int:
@@ -98,30 +114,23 @@ class ParameterSpace:
         return np.arange(10 * k, 10 * k + 10)
 
     def friction_coords(self) -> np.ndarray:
+        """The ``z`` indices of the friction parameters that are not fixed."""
         return np.arange(10 * len(self.free), self.n_z)
+
+    def friction_coord(self, j: int) -> int | None:
+        """The ``z`` index of friction parameter ``j`` (None: fixed at zero)."""
+        if self.friction_fixed[j]:
+            return None
+        return 10 * len(self.free) + int(np.count_nonzero(~self.friction_fixed[:j]))
+
+    def negative_friction(self, z: np.ndarray) -> np.ndarray:
+        """``(2n,)`` the friction parameters that are negative at ``z``."""
+        out = np.zeros(self.friction_fixed.size, dtype=bool)
+        out[np.flatnonzero(~self.friction_fixed)] = z[self.friction_coords()] < 0.0
+        return out
 
     def x(self, z: np.ndarray) -> np.ndarray:
         return self.x0 + self.T @ z
-
-    def z_of_u(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``z`` and ``dz/du`` of the solver's variables ``u`` (log-Cholesky per free body, then friction ``phi``)."""
-        nb = len(self.free)
-        z = np.empty(self.n_z)
-        dz = np.zeros((self.n_z, self.n_z))
-        for k, i in enumerate(self.free):
-            lc = pin.LogCholeskyParameters(u[10 * k : 10 * k + 10])
-            own = np.asarray(lc.toDynamicParameters())
-            z[10 * k : 10 * k + 10] = self.G[k] @ (own - self.bodies[i].own)
-            dz[10 * k : 10 * k + 10, 10 * k : 10 * k + 10] = self.G[k] @ lc.calculateJacobian()
-        if self.friction:
-            z[10 * nb :] = u[10 * nb :] / self.friction_scale
-            dz[10 * nb :, 10 * nb :] = np.diag(1.0 / self.friction_scale)
-        return z, dz
-
-    def u0(self) -> np.ndarray:
-        """The solver's start: the prior (friction 0)."""
-        parts = [log_cholesky(self.bodies[i].own) for i in self.free]
-        return np.concatenate([*parts, np.zeros(len(self.friction_scale))])
 
 
 @dataclass(frozen=True)
@@ -220,7 +229,7 @@ def analyse(space: ParameterSpace, blocks: Sequence[RowFactor], flight: np.ndarr
     structural, hidden, C = _reference_subspaces(space, flight, contact)
     train = RowFactor.merged(blocks, width)
     M = train.R[:, :-1] @ space.T @ C
-    U, s, Vt = np.linalg.svd(M, full_matrices=False) if M.size else (np.zeros((0, 0)), np.zeros(0), np.eye(C.shape[1]))
+    _, s, Vt = np.linalg.svd(M, full_matrices=False) if M.size else (np.zeros((0, 0)), np.zeros(0), np.eye(C.shape[1]))
     y, rss = _estimate(train.R, space, C)
     w = Vt @ y
     r = C.shape[1]
@@ -251,68 +260,89 @@ def _jackknife(space: ParameterSpace, blocks: Sequence[RowFactor], C: np.ndarray
 
 @dataclass(frozen=True)
 class Solution:
-    """The consistent parameters ``x (P,)`` (``z``), their covariance ``cov_x (P, P)`` (the identified directions'
-    deviations, the prior's :data:`PRIOR_STD` along the others: a posterior), and how the solver ended; ``data_misfit``: RMS of ``(u_i^T z - w_i) / std_i`` over the identified directions (about 1 or
-    less: the constraint did not bind; much more: a body the data asked for is not physical)."""
+    """The consistent parameters ``x (P,)`` (``z``) and their covariance ``cov_x (P, P)`` (the identified directions'
+    deviations, the prior's :data:`PRIOR_STD` along the others: a posterior); ``constrained``: the consistency
+    constraint changed the data's estimate, by ``data_misfit`` (RMS of ``(u_i^T z - w_i) / std_i`` over the
+    identified directions: 0 when it did not bind, much more than 1 when a body the data asked for is not physical)."""
 
     z: np.ndarray
     x: np.ndarray
     cov_x: np.ndarray
     data_misfit: float
-    iterations: int
-    converged: bool
+    constrained: bool
     message: str
 
 
-def _consistent(space: ParameterSpace, z: np.ndarray) -> bool:
-    """Every free body of ``x(z)`` physically consistent (positive-definite own pseudo-inertia)."""
+def _own_pseudo_inertias(space: ParameterSpace, z: np.ndarray) -> np.ndarray:
+    """``(n_free, 4, 4)`` pseudo-inertias of the free bodies' own links at ``z``."""
     P = space.x(z)[: space.n_pi].reshape(-1, 10)
-    own = np.stack([P[i] - space.bodies[i].fixed for i in space.free]) if space.free else np.zeros((0, 10))
-    return bool(np.all(np.linalg.eigvalsh(pseudo_inertia(own))[:, 0] > 0)) if len(own) else True
+    return pseudo_inertia(np.stack([P[i] - space.bodies[i].fixed for i in space.free]).reshape(-1, 10))
 
 
-def _feasible_start(space: ParameterSpace, z: np.ndarray) -> np.ndarray:
-    """The solver's variables ``u`` at ``t z`` for the largest ``t`` in [0, 1) (halving) whose bodies are consistent
-    (the prior, ``t = 0``, is): the consistent set is convex, so the segment to the prior stays in it."""
-    t = 0.9
-    while t > 1e-6 and not _consistent(space, t * z):
-        t *= 0.5
-    zt = t * z if t > 1e-6 else np.zeros_like(z)
-    x = space.x(zt)
-    P = x[: space.n_pi].reshape(-1, 10)
-    parts = [log_cholesky(P[i] - space.bodies[i].fixed) for i in space.free]
-    return np.concatenate([*parts, np.maximum(x[space.n_pi :], 0.0)])
+def _consistent(space: ParameterSpace, z: np.ndarray) -> bool:
+    """Every free body of ``x(z)`` physically consistent, and friction non-negative."""
+    J = _own_pseudo_inertias(space, z)
+    ok = bool(np.all(np.linalg.eigvalsh(J)[:, 0] > 0)) if len(J) else True
+    return ok and bool(np.all(z[space.friction_coords()] >= 0.0))
+
+
+def _svec(M: np.ndarray) -> np.ndarray:
+    """Clarabel's ``PSDTriangleConeT`` vector of symmetric ``(..., n, n)``: the upper triangle column by column,
+    off-diagonal entries times sqrt 2."""
+    i, j = np.triu_indices(M.shape[-1])
+    order = np.lexsort((i, j))  # column by column
+    i, j = i[order], j[order]
+    return M[..., i, j] * np.where(i == j, 1.0, np.sqrt(2.0))
+
+
+def _constrained_step(space: ParameterSpace, z_star: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``u`` minimising ``|u|^2`` with ``z = z_star + B u`` physically consistent (each free body's own pseudo-
+    inertia at least :data:`CONSISTENCY_MARGIN` times its prior's, friction >= 0): a convex conic problem (one 4 x 4
+    semidefinite cone per body, linear inequalities) solved by Clarabel's interior-point method."""
+    import clarabel
+
+    n_u = B.shape[1]
+    rows_A, rows_b, cones = [], [], []
+    f = space.friction_coords()
+    if f.size:
+        rows_A.append(-B[f])
+        rows_b.append(z_star[f])
+        cones.append(clarabel.NonnegativeConeT(f.size))
+    J_star = _own_pseudo_inertias(space, z_star)
+    for k, i in enumerate(space.free):
+        c = space.body_coords(i)
+        cols = pseudo_inertia((space.T[10 * i : 10 * i + 10][:, c] @ B[c]).T)  # (n_u, 4, 4): J of each column
+        J0 = pseudo_inertia(space.bodies[i].own)
+        rows_A.append(-_svec(cols).T)
+        rows_b.append(_svec(J_star[k] - CONSISTENCY_MARGIN * J0))
+        cones.append(clarabel.PSDTriangleConeT(4))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
+    A = sp.csc_matrix(np.concatenate(rows_A))
+    sol = clarabel.DefaultSolver(sp.identity(n_u, format="csc") * 2.0, np.zeros(n_u), A, np.concatenate(rows_b),
+                                 cones, settings).solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        raise ModelError(f"the physically consistent solution was not found ({sol.status})")
+    return np.asarray(sol.x)
 
 
 def solve(space: ParameterSpace, dirs: Directions) -> Solution:
-    """Step 3 of the module docstring. The objective is linear least squares in ``z``: with friction bounded below by
-    0 it is solved exactly (bounded-variable least squares); only if a body of that solution is not physically
-    consistent is the log-Cholesky problem solved (trust-region reflective, from the consistent point nearest to it
-    on the way to the prior)."""
+    """Step 3 of the module docstring. ``z* = sum_id w_i u_i`` (the data along the identified directions, the prior
+    along the others) if it is physically consistent; otherwise the consistent ``z = z* + sum_id std_i v_i u_i``
+    with the least ``|v|^2`` (:func:`_constrained_step`): the constraint is met by giving up fit along the identified
+    directions, each in units of its deviation, and the others keep the prior exactly."""
     Did, w, std = dirs.D[:, dirs.identified], dirs.w[dirs.identified], dirs.std[dirs.identified]
-    P_perp = np.eye(space.n_z) - Did @ Did.T
-    W = np.concatenate([Did.T / std[:, None], P_perp / PRIOR_STD])
-    target = np.concatenate([w / std, np.zeros(space.n_z)])
-    n_f = len(space.friction_scale)
-    lo = np.concatenate([np.full(space.n_z - n_f, -np.inf), np.zeros(n_f)])
-    hi = np.full(space.n_z, np.inf)
-    lin = lsq_linear(W, target, bounds=(lo, hi), method="bvls") if n_f else None
-    z = lin.x if lin is not None else Did @ w
-    iterations, converged, message = (int(lin.nit), bool(lin.status > 0), "linear (bounded) least squares") \
-        if lin is not None else (0, True, "linear least squares")
+    z = Did @ w
+    message, constrained = "the data's estimate is physically consistent", False
     if not _consistent(space, z):
-        def residual(u: np.ndarray) -> np.ndarray:
-            return W @ space.z_of_u(u)[0] - target
-
-        def jacobian(u: np.ndarray) -> np.ndarray:
-            return W @ space.z_of_u(u)[1]
-
-        res = least_squares(residual, _feasible_start(space, z), jac=jacobian, bounds=(lo, hi), method="trf",
-                            x_scale="jac", ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=MAX_EVALUATIONS)
-        z = space.z_of_u(res.x)[0]
-        iterations, converged = int(res.nfev), bool(res.status > 0)
-        message = f"log-Cholesky (a body at the consistency boundary): {res.message}"
+        B = Did / dirs.s[dirs.identified][None, :]
+        u = _constrained_step(space, z, B)
+        z = z + B @ u
+        z[space.friction_coords()] = np.maximum(z[space.friction_coords()], 0.0)  # the solver's rounding
+        message, constrained = "constrained to physical consistency (semidefinite program, Clarabel)", True
     misfit = float(np.sqrt(np.mean(((Did.T @ z - w) / std) ** 2))) if w.size else 0.0
+    P_perp = np.eye(space.n_z) - Did @ Did.T
     cov_z = (Did * std**2) @ Did.T + PRIOR_STD**2 * P_perp  # the data's where identified, the prior's elsewhere
     cov_x = space.T @ cov_z @ space.T.T
-    return Solution(z, space.x(z), cov_x, misfit, iterations, converged, message)
+    return Solution(z, space.x(z), cov_x, misfit, constrained, message)
