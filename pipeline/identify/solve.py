@@ -42,7 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ModelError
-from .accumulate import RowFactor
+from .accumulate import RowFactor, qr_r
 from .bodies import Body, metric, pseudo_inertia
 
 __all__ = ["CONSISTENCY_MARGIN", "IDENTIFIED_STD", "JACKKNIFE_BLOCKS", "PRIOR_STD", "REFERENCE_RTOL", "Directions",
@@ -181,6 +181,8 @@ def _null_space(A: np.ndarray, n: int) -> np.ndarray:
     """``(n, d)`` orthonormal basis of the null space of ``A (rows, n)`` (relative threshold :data:`REFERENCE_RTOL`)."""
     if A.size == 0:
         return np.eye(n)
+    if A.shape[0] > n:  # the same right singular vectors and values from the (n, n) R of A = Q R
+        A = qr_r(A)
     _, s, Vt = np.linalg.svd(A, full_matrices=True)
     r = int(np.count_nonzero(s > REFERENCE_RTOL * s[0])) if s.size and s[0] > 0 else 0
     return Vt[r:].T
@@ -248,12 +250,18 @@ def analyse(space: ParameterSpace, blocks: Sequence[RowFactor], flight: np.ndarr
 
 def _jackknife(space: ParameterSpace, blocks: Sequence[RowFactor], C: np.ndarray, Vt: np.ndarray,
                width: int) -> np.ndarray:
-    """Delete-one-block jackknife deviation of each direction's estimate (inf with fewer than 2 blocks of data)."""
+    """Delete-one-block jackknife deviation of each direction's estimate (inf with fewer than 2 blocks of data).
+    The factor without block ``k`` merges two: of the blocks before ``k`` and of those after (prefix and suffix
+    factors, each one merge from the previous), ``3 K`` merges of two factors instead of ``K`` of ``K - 1``."""
     used = [b for b in blocks if b.rows]
     K = len(used)
     if K < 2:
         return np.full(Vt.shape[0], np.inf)
-    ws = np.array([Vt @ _estimate(RowFactor.merged(used[:k] + used[k + 1 :], width).R, space, C)[0]
+    before, after = [RowFactor(width)], [RowFactor(width)]
+    for k in range(K - 1):
+        before.append(RowFactor.merged([before[-1], used[k]], width))
+        after.append(RowFactor.merged([after[-1], used[K - 1 - k]], width))
+    ws = np.array([Vt @ _estimate(RowFactor.merged([before[k], after[K - 1 - k]], width).R, space, C)[0]
                    for k in range(K)])
     return np.sqrt((K - 1) / K * np.sum((ws - ws.mean(axis=0)) ** 2, axis=0))
 
