@@ -137,7 +137,12 @@ def _prior(first: FrameSource, ctx: ReplayContext, config: IdentifyConfig) -> Pr
             xml = Path(urdf).read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as err:
             raise InputError(f"{urdf}: cannot read the URDF: {getattr(err, 'strerror', None) or err}") from err
-        model = RobotModel.from_urdf(xml, ctx.log.robot.all_contacts, mass_scale=ctx.mass_scale)
+        if "<robot" not in xml:  # (from_urdf would take the text for a file name)
+            raise ModelError(f"{urdf}: not a URDF (no <robot> element)")
+        try:
+            model = RobotModel.from_urdf(xml, ctx.log.robot.all_contacts, mass_scale=ctx.mass_scale)
+        except ModelError as err:
+            raise ModelError(f"{urdf}: {err}") from err
         origin = f"--urdf {urdf}"
         _same_kinematics(ctx.model.model, model.model, str(urdf))
     else:

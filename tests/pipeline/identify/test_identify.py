@@ -185,8 +185,8 @@ def test_standing_still_reports_what_it_cannot_identify(short_log, prior, tmp_pa
 def test_fbid_identify_writes_the_calibrated_urdf_and_refuses_bad_input(short_log, prior, squat, tmp_path, capsys):
     """``fbid identify`` on the fast squat with the seeded-error prior: exit 0; the calibrated URDF (no ``.part``
     left) loads in Pinocchio with exactly the library's identified parameters; the report and summary say the same
-    held-out reduction. Bad input (a missing log, an output over the prior, a wrong suffix): exit non-zero, one line
-    ``fbid: ...`` naming the file each, and no output written."""
+    held-out reduction. Bad input (a missing log, an output over the prior, a wrong suffix, a prior that is not a
+    URDF): exit non-zero, one line ``fbid: ...`` naming the file each, and no output written."""
     import json
 
     from pipeline.cli import main
@@ -208,7 +208,8 @@ def test_fbid_identify_writes_the_calibrated_urdf_and_refuses_bad_input(short_lo
     bad.mkdir()
     cases = [([str(bad / "missing.mcap")], str(bad / "a.urdf"), "missing.mcap"),
              ([str(log), "--urdf", str(prior)], str(prior), str(prior.name)),
-             ([str(log)], str(bad / "a.txt"), "a.txt")]
+             ([str(log)], str(bad / "a.txt"), "a.txt"),
+             ([str(log), "--urdf", str(bad.parent / "summary.json")], str(bad / "a.urdf"), "summary.json")]
     for args, target, named in cases:
         assert main(["identify", *args, "--out", target, "--quiet"]) != 0
         err = capsys.readouterr().err.strip().splitlines()
