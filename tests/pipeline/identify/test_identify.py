@@ -31,7 +31,7 @@ from sims.ros_export import ExportNoise, export_fbid_log
 
 PROFILE = Path(__file__).parents[3] / "sims" / "robots" / "biped.profile.toml"
 #: Every identified combination within this of the truth, in metric units (5 % of a body's mass distribution).
-#: Measured: fast squat 0.024, stepping 0.006 (3 s each).
+#: Measured: fast squat 0.026 (33 identified), stepping 0.0030 (38 identified), 3 s each.
 RECOVERY_BOUND = 0.05
 #: Held-out constraint-free residual, prior / identified, at least (measured with IDENTIFIED_STD = 0.01: fast squat
 #: 1.29 -> 0.0208 N m RMS, 62x; stepping 1.12 -> 0.0138 N m, 81x). Half the measured factor: what the identified

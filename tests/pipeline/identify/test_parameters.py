@@ -158,3 +158,39 @@ def test_urdf_rewrite_changes_only_inertials_and_keeps_fixed_links(biped_spec):
     assert all(old_lines[i].strip().startswith(("<origin", "<mass", "<inertia")) for i in changed)
     box = xml.index('<link name="imu_box">')
     assert out[out.index('<link name="imu_box">'):][:300] == xml[box:][:300]
+
+
+def _pinocchio_rank(biped_spec, names: list, n_states: int, seed: int) -> int:
+    """Rank of Pinocchio's own joint-torque regressor over random states, each projected on the null space of its
+    contact Jacobian by SciPy's SVD-based ``null_space`` (no part of the identification's code but ``J_c``)."""
+    from scipy.linalg import null_space
+
+    model = biped_spec.model()
+    pm, data = model.model, model.model.createData()
+    rng = np.random.default_rng(seed)
+    stack = []
+    for _ in range(n_states):
+        q = pin.randomConfiguration(pm, -np.ones(pm.nq), np.ones(pm.nq))
+        v, a = rng.normal(size=pm.nv), rng.normal(size=pm.nv)
+        Y = np.asarray(pin.computeJointTorqueRegressor(pm, data, q, v, a))
+        if names:
+            J_c = model.batch_dynamics(q[None], v[None], names).J_c[0]
+            Y = null_space(J_c).T @ Y
+        stack.append(Y)
+    return int(np.linalg.matrix_rank(np.concatenate(stack)))
+
+
+def test_reference_subspaces_have_the_rank_of_pinocchios_regressor(biped_spec):
+    """The structural null space has the dimension ``n_z - rank`` of Pinocchio's regressor stacked over random
+    states in flight, and the candidate space (what a log in double support could identify) the rank of the regressor
+    projected on the contact Jacobian's null space, computed independently (:func:`_pinocchio_rank`)."""
+    model = biped_spec.model()
+    bodies = body_list(model.model, biped_spec.urdf_xml)
+    space = ParameterSpace.build(bodies, model.joint_names, None)
+    both = biped_spec.stance_contacts(["l_foot", "r_foot"], "6d")
+    flight = reference_rows(model, [()], False, 40)
+    contact = reference_rows(model, [tuple(both)], False, 40)
+    structural, hidden, cand = _reference_subspaces(space, flight, contact)
+    assert structural.shape[1] == space.n_z - _pinocchio_rank(biped_spec, [], 40, seed=8)
+    assert cand.shape[1] == _pinocchio_rank(biped_spec, list(both), 40, seed=9)
+    assert hidden.shape[1] == space.n_z - structural.shape[1] - cand.shape[1]
