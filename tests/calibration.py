@@ -10,8 +10,10 @@ import pinocchio as pin
 
 from pipeline import RobotSpec
 from pipeline.identify.bodies import Body, body_list
-from pipeline.identify.run import IdentificationResult
+from pipeline.identify.run import IdentificationResult, IdentifyConfig
 from pipeline.identify.urdf_out import with_inertials
+from pipeline.replay.config import ReplayConfig
+from pipeline.state.source import RobotLogOptions
 
 #: The seeded model error of a CAD model (what issue 14's realistic plant draws): per body mass +-20 %, centre of mass
 #: +-2 cm, rotational inertia +-20 %.
@@ -44,3 +46,14 @@ def truth_z(res: IdentificationResult, spec: RobotSpec) -> np.ndarray:
     x = np.concatenate([np.concatenate([pm.inertias[j].toDynamicParameters() for j in range(1, pm.njoints)]),
                         np.zeros(len(res.space.friction_scale))])
     return np.linalg.lstsq(res.space.T, x - res.space.x0, rcond=None)[0]
+
+
+def config(urdf: Path | None = None, profile: Path | None = None) -> IdentifyConfig:
+    """The identification's defaults with the prior ``urdf`` and a robot log's ``profile``."""
+    return IdentifyConfig(replay=ReplayConfig(robot=RobotLogOptions(urdf=urdf, profile=profile)))
+
+
+def identified_error(res: IdentificationResult, spec: RobotSpec) -> np.ndarray:
+    """The identified combinations' distance to the truth, ``D_id^T (z - z_truth)`` (metric units)."""
+    d = res.directions
+    return d.D[:, d.identified].T @ (res.solution.z - truth_z(res, spec))
