@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from calibration import config, identified_error
 
 from pipeline.dynamics.svd import contact_decomposition
@@ -40,6 +41,7 @@ SOLVER_RTOL = 1e-3  # Clarabel's interior point stops this close to (inside) the
 NOISE = ExportNoise(q_rad=2e-4, v_radps=0.02, tau_Nm=0.5, seed=3)  # test_robot_logs' noisy copies
 
 
+@pytest.mark.slow  # simulates seconds of a log
 def test_stepping_identifies_the_swing_leg_and_its_copy_the_same(short_log, prior, biped_spec, tmp_path):
     """One step in 3 s: the swing foot is no longer hidden (only the stance foot is), the identified combinations are
     within RECOVERY_BOUND of the truth, and the held-out residual drops STEPPING_REDUCTION x; from the log's
@@ -113,6 +115,7 @@ def test_a_negative_mass_truth_leaves_every_body_physical(biped_spec):
     assert abs(rel[k] - CONSISTENCY_MARGIN) <= SOLVER_RTOL * CONSISTENCY_MARGIN + 1e-9, rel[k]
 
 
+@pytest.mark.slow  # simulates seconds of a log
 def test_standing_still_reports_what_it_cannot_identify(short_log, prior, tmp_path):
     """Standing still (2 s, a noisy standard-topic copy: 2e-4 rad, 0.02 rad/s, 0.5 N m): one posture gives the 10
     gravity equations of double support, so at most a dozen combinations are identified, no body's rotational

@@ -28,6 +28,7 @@ def squat(short_log, prior):
     return identify([short_log("biped_squat_fast", "pdff", 3.0)], config(urdf=prior))
 
 
+@pytest.mark.slow  # simulates seconds of a log
 def test_squat_recovers_the_identified_combinations_and_keeps_the_prior_elsewhere(squat, biped_spec):
     """Every identified combination (base parameter) is within RECOVERY_BOUND of the truth; off the identified
     directions the solution is the prior (no consistency constraint binds); the four subspaces span the parameters;
@@ -50,6 +51,7 @@ def test_squat_recovers_the_identified_combinations_and_keeps_the_prior_elsewher
         assert np.linalg.eigvalsh(pseudo_inertia(own))[0] > 0, b.name
 
 
+@pytest.mark.slow  # simulates seconds of a log
 def test_fbid_identify_writes_the_calibrated_urdf_and_refuses_bad_input(short_log, prior, squat, tmp_path, capsys):
     """``fbid identify`` on the fast squat with the seeded-error prior: exit 0; the calibrated URDF (no ``.part``
     left) loads in Pinocchio with exactly the library's identified parameters; the report and summary say the same
