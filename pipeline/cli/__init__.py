@@ -6,6 +6,8 @@
     fbid batch GLOB_OR_DIR... --out DIR [--engine process|ray] [--workers N] [--ray-address ADDR]
                          [--weights JOINT=W ...] [--model-mass-scale F] [--contacts log|truth] [--rrd] [--force]
     fbid compare-estimators LOG... --out DIR [--noise q=S,v=S,tau=S ...] [--seeds N] [replay options]
+    fbid identify LOG... --out CALIBRATED.urdf [--report REPORT.md] [--summary SUMMARY.json] [--holdout F]
+                         [--no-friction] [--urdf PRIOR.urdf] [--feet ...] [replay options]
 
 Replay options include ``--force-estimator NAME ...``, ``--force-cutoff-hz HZ`` and ``--mu MU``.
 
@@ -22,12 +24,12 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from . import batch, compare, inspect, replay
+from . import batch, compare, identify, inspect, replay
 from .common import guarded_main, one_line_errors
 
 __all__ = ["main"]
 
-COMMANDS = {"replay": replay, "inspect": inspect, "batch": batch, "compare-estimators": compare}
+COMMANDS = {"replay": replay, "inspect": inspect, "batch": batch, "compare-estimators": compare, "identify": identify}
 
 
 def _parser() -> argparse.ArgumentParser:
