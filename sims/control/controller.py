@@ -8,7 +8,13 @@ data): the stance set comes from the motion, the gains from the robot's inertia.
   weights when given);
 - ``qdd_d`` is planned in the null space of the contacts: the base acceleration is solved so that
   ``J_C qdd + Jdot_C qd = 0`` holds with the desired joint accelerations, then any remaining
-  inconsistency is projected out;
+  inconsistency is projected out. The drift ``Jdot_C qd`` is evaluated at the measured ``qd``
+  (``drift_velocity="measured"``, the default) or at the planned velocity made consistent with the
+  contacts (``"planned"``: joints ``qd_d``, base ``-J_b^+ J_j qd_d``), which keeps the measured
+  velocity out of the feedforward's acceleration: measured on the quadruped's rock board, the
+  measured-velocity drift gives the front-left knee's feedforward a velocity gain
+  ``|d tau_ff / d qd|`` up to 0.10 N m s/rad, 3.5x its PD damping (0.030, at the zero-order-hold
+  cap), and passes the feet's contact oscillation into the feedforward (see ``sims.scenarios.quadruped``);
 - eq 19-20 (balance): a base x-y task ``xdd = xdd_d + Kp_x (x_d - x) + Kd_x (xd_d - xd)`` with
   ``J_C`` stacked on the task Jacobian, the desired posture acceleration in the null space:
   ``qdd = qdd_ref + J_aug^+ (b_aug - J_aug qdd_ref)``; optionally the base orientation (held upright)
@@ -28,9 +34,10 @@ from pipeline.errors import InputError
 
 from .gains import BalanceGains, Gains
 
-__all__ = ["CONTROLLERS", "ControlOutput", "Controller", "ControllerConfig", "Reference"]
+__all__ = ["CONTROLLERS", "DRIFT_VELOCITIES", "ControlOutput", "Controller", "ControllerConfig", "Reference"]
 
 CONTROLLERS = ("pd", "pdff")
+DRIFT_VELOCITIES = ("measured", "planned")
 
 
 class Reference(NamedTuple):
@@ -67,11 +74,16 @@ class ControllerConfig:
     # reference drifts from the plan (the base tilted 0.2 rad by 7 s with base gains 10/6) and makes
     # any stiffer eq-19 gain unstable (50/14: fall at 3.7 s with 0.5 s, none in 10 s with 0)
     reference_leak_s: float = 0.0
+    # where eq 15's contact drift Jdot_C qd is evaluated: "measured" qd, or "planned" (qd_d with the base
+    # velocity consistent with the contacts; see the module docstring)
+    drift_velocity: str = "measured"
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.mode not in CONTROLLERS:
             raise InputError(f"controller must be one of {CONTROLLERS}, got {self.mode!r}")
+        if self.drift_velocity not in DRIFT_VELOCITIES:
+            raise InputError(f"drift_velocity must be one of {DRIFT_VELOCITIES}, got {self.drift_velocity!r}")
 
 
 class Controller:
@@ -102,10 +114,13 @@ class Controller:
         qdd = np.zeros(nv)
         qdd[6:] = ref.a_des
         if J.shape[0]:
-            # base acceleration so that J_b qdd_b = -(Jdot v + J_j a_des)  (damped least squares)
             Jb = J[:, :6]
+            JbtJb = Jb.T @ Jb + _DAMP_6
+            if self.config.drift_velocity == "planned":
+                d = self._planned_drift(q, ref, fd, JbtJb)
+            # base acceleration so that J_b qdd_b = -(Jdot v + J_j a_des)  (damped least squares)
             rhs = -(d + J[:, 6:] @ ref.a_des)
-            qdd[:6] = np.linalg.solve(Jb.T @ Jb + _DAMP_6, Jb.T @ rhs)
+            qdd[:6] = np.linalg.solve(JbtJb, Jb.T @ rhs)
         rows, targets = [J], [-d]
         if self.config.balance is not None and ref.base_xy is not None:
             g = self.config.balance
@@ -129,6 +144,16 @@ class Controller:
             ba = targets[0] if len(targets) == 1 else np.concatenate(targets)
             qdd = qdd + _pinv_apply(Ja, ba - Ja @ qdd)
         return qdd
+
+    def _planned_drift(self, q: np.ndarray, ref: Reference, fd, JbtJb: np.ndarray) -> np.ndarray:
+        """``Jdot_C(q, v_p) v_p`` (m, ) at the planned velocity consistent with the contacts:
+        ``v_p = [v_b; qd_d]`` with ``v_b = argmin |J_b v_b + J_j qd_d|`` (so ``J_C v_p = 0`` where the
+        contacts allow it; m/s^2)."""
+        J = fd.J_c
+        v_p = np.empty(self.model.nv)
+        v_p[6:] = ref.v_des
+        v_p[:6] = -np.linalg.solve(JbtJb, J[:, :6].T @ (J[:, 6:] @ ref.v_des))
+        return self.model.contact_drift(q, v_p, self.contacts_for(ref.stance))
 
     def compute(self, q: np.ndarray, v: np.ndarray, ref: Reference, *, predict_forces: bool = True) -> ControlOutput:
         """eq 18 at one state. ``predict_forces=False``: a PD-only controller skips the inverse dynamics,

@@ -75,9 +75,19 @@ class PenaltyGround:
 
     WALL_V_REG_MPS = 0.01  # box side walls: Coulomb friction is viscous below this sliding speed
 
-    def __init__(self, params: GroundParams, terrain: Terrain, n_points: int) -> None:
+    def __init__(self, params: GroundParams, terrain: Terrain, n_points: int,
+                 max_wall_viscous_Ns_per_m: float = math.inf) -> None:
+        """``max_wall_viscous_Ns_per_m``: the cap ``c_max`` of the wall friction's viscous slope (N s/m).
+
+        The plant integrates the ground's forces explicitly (computed from the state before each step),
+        and a damper ``c`` on a point of effective mass ``m`` is stable only for ``c dt / m < 2``; the
+        regularised wall friction's slope ``mu f_n / V_REG`` is 100x that for a 26 g quadruped foot at
+        0.5 ms (measured: a period-2 oscillation, the wall force alternating +-60 N every step). The plant
+        sets the cap to ``m_min / dt`` (:func:`sims.plant.plant.lightest_point_mass_kg`).
+        """
         self.params = params
         self.terrain = terrain
+        self.max_wall_viscous = max_wall_viscous_Ns_per_m
         self._anchor = [[math.nan, math.nan] for _ in range(n_points)]  # stiction anchors (x, y), NaN = none
         # per point, the boxes whose footprint it is in: True = on the top (it was above the top while
         # inside the footprint), else the side face it came through: (normal x, normal y, face offset)
@@ -147,9 +157,11 @@ class PenaltyGround:
         while inside the footprint, the top is its ground; a point that entered the footprint below the
         top came through the side face nearest to it at entry and meets that face as a wall:
         ``f = n max(0, k d - b (v . n)) + friction``, ``d`` the horizontal depth behind the face,
-        ``n`` its outward normal, the friction ``-mu f_n v_t / max(|v_t|, V_REG)`` along the wall
-        (regularised Coulomb: below ``V_REG`` it is viscous, so a foot pressed on a wall creeps down it
-        slowly rather than sticking). A point that leaves the footprint forgets the box.
+        ``n`` its outward normal, the friction ``-c v_t`` along the wall with
+        ``c = min(mu f_n / max(|v_t|, V_REG), c_max)`` (regularised Coulomb: below ``V_REG`` it is
+        viscous, so a foot pressed on a wall creeps down it slowly rather than sticking; ``c_max`` is
+        the steepest viscous slope the plant's explicit step integrates stably, see :class:`PenaltyGround`).
+        A point that leaves the footprint forgets the box.
         """
         state = self._box_state[i]
         inside = self.terrain.boxes_at(x, y)
@@ -182,7 +194,8 @@ class PenaltyGround:
             # velocity along the wall (vertical and along the face), regularised Coulomb friction
             vn = nx * vx + ny * vy
             tx, ty, tz = vx - vn * nx, vy - vn * ny, vz
-            scale = mu * fn / max(math.sqrt(tx * tx + ty * ty + tz * tz), self.WALL_V_REG_MPS)
+            scale = min(mu * fn / max(math.sqrt(tx * tx + ty * ty + tz * tz), self.WALL_V_REG_MPS),
+                        self.max_wall_viscous)
             fx += fn * nx - scale * tx
             fy += fn * ny - scale * ty
             fz += -scale * tz

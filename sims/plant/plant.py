@@ -23,7 +23,23 @@ from .bridge import DartPinocchioMap, load_skeleton
 from .ground import GRAVITY, GroundParams, PenaltyGround
 from .terrain import Terrain
 
-__all__ = ["Plant"]
+__all__ = ["Plant", "lightest_point_mass_kg"]
+
+
+def lightest_point_mass_kg(spec: RobotSpec, model: RobotModel) -> float:
+    """The smallest effective mass (kg) of any contact point in the spec's nominal standing posture: the
+    least eigenvalue of ``(J_p M^-1 J_p^T)^-1`` (3 x 3, the point's Cartesian inertia with the robot free,
+    ``J_p`` its translational Jacobian). A ground damper ``c`` integrated explicitly with step ``dt`` is
+    stable on every point for ``c < 2 m / dt`` (26 g for the quadruped's feet, sideways)."""
+    q = model.neutral()
+    q[2] = spec.nominal_base_height_m
+    q[7:] = model.joint_vector(spec.nominal_q)
+    Minv = np.linalg.inv(model.mass_matrix(q))
+    masses = []
+    for c in spec.contact_points:
+        J = model.contact_jacobian(q, [c.name])
+        masses.append(float(np.linalg.eigvalsh(np.linalg.inv(J @ Minv @ J.T)).min()))
+    return min(masses)
 
 
 class Plant:
@@ -67,7 +83,8 @@ class Plant:
         # the same as lists, for the scalar math of every step: (body node, offsets, point indices)
         self._group_lists = [(bn, offsets.tolist(), idx.tolist()) for bn, offsets, idx in self._groups]
         P = len(self.point_names)
-        self._penalty = PenaltyGround(ground, self.terrain, P)
+        self.point_mass_kg = lightest_point_mass_kg(spec, model)
+        self._penalty = PenaltyGround(ground, self.terrain, P, max_wall_viscous_Ns_per_m=self.point_mass_kg / sim_dt)
         self.force = np.zeros((P, 3))  # last ground-truth force on the robot at each point, world, N
         self.position = np.zeros((P, 3))
         self.in_contact = np.zeros(P, dtype=bool)

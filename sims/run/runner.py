@@ -28,7 +28,7 @@ from ..control.controller import Controller, ControllerConfig, ControlOutput, Re
 from ..control.gains import Gains
 from ..control.motions import Motion
 from ..plant.plant import Plant
-from ..scenarios.scenario import CONTROL_DT_NS, SIM_DT_NS, Scenario
+from ..scenarios.scenario import CONTROL_DT_NS, Scenario
 from .events import ContactEventCriteria, ContactMonitor
 from .signals import StopSignals
 from .sinks import McapSink, Sink
@@ -74,7 +74,8 @@ def controller_config(scenario: Scenario, controller: str, spec: RobotSpec, q0: 
         weights = model.joint_vector(scenario.weights, default=1.0)
     mode = "pd" if controller == "pd" else "pdff"
     return ControllerConfig(mode=mode, gains=gains, weights=weights, contact_mode=scenario.contact_mode,
-                            mass_scale=mass_scale, balance=scenario.balance, control_dt=CONTROL_DT_NS * 1e-9)
+                            mass_scale=mass_scale, balance=scenario.balance, control_dt=CONTROL_DT_NS * 1e-9,
+                            drift_velocity=scenario.drift_velocity)
 
 
 def initial_state(spec: RobotSpec, ref: Reference, sink_m: float) -> np.ndarray:
@@ -132,7 +133,7 @@ def prepare(
     config = controller_config(scenario, controller, spec, q0, mass_scale, gain_scale)
     ctrl = Controller(spec, config)
     ground = scenario.ground(plant_model.total_mass_kg, len(spec.contact_points), ground_model)
-    plant = Plant(spec, plant_model, ground, sim_dt=SIM_DT_NS * 1e-9, terrain=scenario.build_terrain(),
+    plant = Plant(spec, plant_model, ground, sim_dt=scenario.sim_dt_ns * 1e-9, terrain=scenario.build_terrain(),
                   enforce_joint_limits=ENFORCE_LIMITS)
     plant.reset(q0)
     contact_names = spec.stance_contacts(list(spec.feet), scenario.contact_mode)  # the log's contact_active order
@@ -147,6 +148,7 @@ def prepare(
             "gains": config.gains.to_json(joint_names),
             "weights": None if config.weights is None else dict(zip(joint_names, config.weights.tolist(), strict=True)),
             "contact_mode": config.contact_mode,
+            "drift_velocity": config.drift_velocity,
             "model_mass_scale": mass_scale,
             "gain_scale": gain_scale,
             "balance": None if config.balance is None else {"kp": config.balance.kp, "kd": config.balance.kd},
@@ -163,7 +165,7 @@ def prepare(
         controller=controller,
         seed=scenario.seed,
         control_dt_ns=CONTROL_DT_NS,
-        sim_dt_ns=SIM_DT_NS,
+        sim_dt_ns=scenario.sim_dt_ns,
         parameters=params,
     )
     return Setup(scenario, controller, spec, plant, ctrl, motion, q0, duration, contact_names, header)
@@ -233,8 +235,9 @@ class _Loop:
         t = t_ns * 1e-9
         forces = plant.joint_forces(out.tau)  # DART's generalized forces, the same for every step of the frame
         stance_at = self.setup.motion.stance_at
-        for s in range(CONTROL_DT_NS // SIM_DT_NS):
-            self.push(t_ns + s * SIM_DT_NS, t + s * SIM_DT_NS * 1e-9)
+        sim_dt_ns = self.setup.scenario.sim_dt_ns
+        for s in range(CONTROL_DT_NS // sim_dt_ns):
+            self.push(t_ns + s * sim_dt_ns, t + s * sim_dt_ns * 1e-9)
             plant.step_forces(forces)
             if s == 0:
                 self.sink.truth(t_ns, *plant.truth())

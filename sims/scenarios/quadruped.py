@@ -42,7 +42,7 @@ from ..control.gaits import CrawlGait, crawl_plan
 from ..control.motions import PlannedMotion
 from .scenario import FallCriteria, PlannedSource, Scenario, TerrainSpec
 
-__all__ = ["COMPLIANT_KP_CAP", "DURATION_S", "GAIT", "QUADRUPED_SCENARIOS", "STIFF_KP_CAP", "Crawl"]
+__all__ = ["COMPLIANT_KP_CAP", "DURATION_S", "GAIT", "QUADRUPED_SCENARIOS", "SIM_DT_NS", "STIFF_KP_CAP", "Crawl"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,7 @@ class Crawl(PlannedSource):
 
 
 GAIT = CrawlGait(stride_m=0.08, lift_m=0.05, shift_s=0.5, swing_s=0.4)
+SIM_DT_NS = 500_000  # 2 kHz plant: the contact dampers on a 26 g foot are stable (module docstring)
 STIFF_KP_CAP = 1.0
 COMPLIANT_KP_CAP = 0.25
 DURATION_S = 20.0
@@ -85,6 +86,8 @@ def _crawl(name: str, description: str, terrain: str) -> Scenario:
         ground_zeta=0.5,
         friction=1.0,
         seed=0,
+        sim_dt_ns=SIM_DT_NS,
+        drift_velocity="planned",
         terrain=TerrainSpec(terrain),
     )
 

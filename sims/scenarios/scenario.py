@@ -156,6 +156,7 @@ class Scenario:
     gain_kp_cap: float = 1.0  # kp <= cap I_free / dt^2 (see Gains.design)
     gain_kd_cap: float = 0.5  # kd <= cap I_free / dt
     contact_mode: str = "point"  # the paper: 4 point contacts per foot (rank-deficient J_C, reduced by SVD)
+    drift_velocity: str = "measured"  # eq 15's Jdot_C qd at the measured or the planned velocity (ControllerConfig)
     weights: Mapping[str, float] = field(default_factory=dict)  # for controller "pdff_weighted"
     balance: BalanceGains | None = None
     pushes: PushSchedule | None = None
@@ -164,12 +165,16 @@ class Scenario:
     ground_zeta: float = 0.2
     friction: float = 1.0
     seed: int = 0
+    sim_dt_ns: int = SIM_DT_NS  # the plant's step; divides CONTROL_DT_NS
     # rough ground (None: flat ground, and the log's parameters hold no terrain)
     terrain: TerrainSpec | None = None
     # per controller, fields that differ from the scenario's (e.g. {"pd": {"gain_kp_cap": 1.0}})
     controller_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.sim_dt_ns, int) and self.sim_dt_ns > 0 and CONTROL_DT_NS % self.sim_dt_ns == 0):
+            raise InputError(f"scenario {self.name!r}: sim_dt_ns must be a positive integer dividing the control "
+                             f"period {CONTROL_DT_NS} ns, got {self.sim_dt_ns!r}")
         names = {f.name for f in fields(self)} - {"name", "controllers", "controller_overrides"}
         for controller, over in self.controller_overrides.items():
             if controller not in self.controllers:
