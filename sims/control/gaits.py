@@ -39,7 +39,7 @@ from pipeline.errors import InputError, ModelError
 
 from .motions import PlannedMotion
 
-__all__ = ["CrawlGait", "FootTarget", "crawl_plan", "crawl_sequence", "leg_columns", "minimum_jerk",
+__all__ = ["CrawlGait", "FootTarget", "crawl_plan", "crawl_sequence", "foot_reference", "leg_columns", "minimum_jerk",
            "solve_feet_ik", "swing_profile"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -214,7 +214,7 @@ def _centred_stagger(home_xy: Mapping[str, np.ndarray], seq: Sequence[str], stri
     return d
 
 
-def _foot_reference(spec: RobotSpec, foot: str) -> str:
+def foot_reference(spec: RobotSpec, foot: str) -> str:
     """The contact name whose position a foot's IK target sets: its 6-D frame, else its single point."""
     if foot in spec.foot_frames:
         return spec.foot_frames[foot].name
@@ -345,7 +345,7 @@ def crawl_plan(
     """
     data = model.model.createData()
     feet = tuple(spec.feet)
-    fids = {f: model.model.getFrameId(_foot_reference(spec, f)) for f in feet}
+    fids = {f: model.model.getFrameId(foot_reference(spec, f)) for f in feet}
     legs = _Legs(model, data, feet, fids, {f: leg_columns(model, fids[f]) for f in feet})
     q0 = model.neutral()
     q0[2] = spec.nominal_base_height_m

@@ -1,6 +1,7 @@
 """The DART plant: world, robot and ground, in Pinocchio coordinates.
 
-- :mod:`~sims.plant.plant`: :class:`Plant`, the DART world at 1 kHz (sleeping off) with the robot;
+- :mod:`~sims.plant.plant`: :class:`Plant`, the DART world (1 kHz; 2 kHz for the quadruped; no sleeping), the robot;
+- :mod:`~sims.plant.sensors`: modelled sensors (a load cell per foot) that a controller reads instead of the truth;
 - :mod:`~sims.plant.ground`: the ground models' parameters and the paper's spring-damper ground;
 - :mod:`~sims.plant.terrain`: flat ground plus static boxes (obstacle field, rock board);
 - :mod:`~sims.plant.bridge`: DART <-> Pinocchio state, forces, dynamics and Jacobians of one URDF.
@@ -11,7 +12,8 @@ This package imports ``dartpy``; :mod:`pipeline` never imports it.
 from .bridge import DartPinocchioMap, load_skeleton
 from .ground import GRAVITY, GroundParams, PenaltyGround
 from .plant import Plant
+from .sensors import FootLoadSensors, FootSensing
 from .terrain import TERRAINS, Box, Terrain
 
-__all__ = ["GRAVITY", "TERRAINS", "Box", "DartPinocchioMap", "GroundParams", "PenaltyGround", "Plant", "Terrain",
-           "load_skeleton"]
+__all__ = ["GRAVITY", "TERRAINS", "Box", "DartPinocchioMap", "FootLoadSensors", "FootSensing", "GroundParams",
+           "PenaltyGround", "Plant", "Terrain", "load_skeleton"]

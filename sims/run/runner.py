@@ -27,13 +27,16 @@ from pipeline.errors import InputError
 from ..control.controller import Controller, ControllerConfig, ControlOutput, Reference
 from ..control.gains import Gains
 from ..control.motions import Motion
+from ..control.reflexes import TerrainReflexes
 from ..plant.plant import Plant
+from ..plant.sensors import FootLoadSensors
 from ..scenarios.scenario import CONTROL_DT_NS, Scenario
 from .events import ContactEventCriteria, ContactMonitor
 from .signals import StopSignals
 from .sinks import McapSink, Sink
 
 ENFORCE_LIMITS = True
+SENSOR_STREAM = 0x5E45  # the foot sensors' noise: numpy.random.default_rng((seed, SENSOR_STREAM))
 
 __all__ = ["RunResult", "Setup", "controller_config", "initial_state", "prepare", "record", "simulate"]
 
@@ -109,6 +112,8 @@ class Setup:
     duration_s: float
     contact_names: list[str]
     header: LogHeader
+    sensors: FootLoadSensors | None = None  # the foot load cells (scenario.foot_sensing)
+    reflexes: TerrainReflexes | None = None  # the stance set from sensed contact (scenario.reflexes)
 
 
 def prepare(
@@ -136,6 +141,10 @@ def prepare(
     plant = Plant(spec, plant_model, ground, sim_dt=scenario.sim_dt_ns * 1e-9, terrain=scenario.build_terrain(),
                   enforce_joint_limits=ENFORCE_LIMITS)
     plant.reset(q0)
+    sensors = None if scenario.foot_sensing is None else FootLoadSensors(spec, plant, scenario.foot_sensing,
+                                                                          (scenario.seed, SENSOR_STREAM))
+    reflexes = None if scenario.reflexes is None else TerrainReflexes(spec, ctrl.model, scenario.reflexes,
+                                                                      motion.stance_at, control_dt)
     contact_names = spec.stance_contacts(list(spec.feet), scenario.contact_mode)  # the log's contact_active order
     joint_names = plant_model.joint_names
     params = {
@@ -168,7 +177,8 @@ def prepare(
         sim_dt_ns=scenario.sim_dt_ns,
         parameters=params,
     )
-    return Setup(scenario, controller, spec, plant, ctrl, motion, q0, duration, contact_names, header)
+    return Setup(scenario, controller, spec, plant, ctrl, motion, q0, duration, contact_names, header, sensors,
+                 reflexes)
 
 
 class _Loop:
@@ -202,6 +212,10 @@ class _Loop:
     def control(self, t_ns: int, q: np.ndarray, v: np.ndarray) -> tuple[Reference, ControlOutput]:
         """The controller at this frame (a contact switch event when the motion's stance changes), to the sink."""
         ref = self.setup.motion(t_ns * 1e-9)
+        if self.setup.reflexes is not None and self.setup.sensors is not None:
+            ref, reflex_events = self.setup.reflexes(t_ns * 1e-9, q, ref, self.setup.sensors.read())
+            for kind, detail in reflex_events:
+                self.event(t_ns, kind, detail)
         if ref.stance != self.last_stance:
             if self.last_stance is not None:
                 self.event(t_ns, "contact_switch", {"from": list(self.last_stance), "to": list(ref.stance)})

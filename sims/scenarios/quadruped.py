@@ -28,6 +28,28 @@ that the cap binds on every joint, and the two levels differ only in ``kp_cap``:
 ``kd_cap = 0.5`` for both (the damping limit of the swing leg). Both use the same crawl. eq 19-20
 balance is off: measured with ``BalanceGains(10, 6)`` the compliant robot falls on flat ground
 after 4 s (on obstacles after 2.4 s), against none without it.
+
+Sensed contact (issue 14): each foot has a load cell (:class:`~sims.plant.sensors.FootSensing`, 0.1 N
+noise) and :class:`~sims.control.reflexes.TerrainReflexes` turns the plan into what the controller
+tracks: the stance set of eq 15 is the feet that sensed their touch-down, a swing stops where it meets
+the ground early and extends down when the ground is late (LittleDog-style; both controllers, the
+same plan).
+
+The feedforward's chatter on the rock board (before issue 14: the front-left knee's second difference
+70% of its RMS, 5% on flat ground) had two causes, both measured on the 20 s rock-board log:
+
+- the plant: the penalty ground's dampers are integrated explicitly, and a 26 g foot (the least
+  effective mass of a foot, :func:`~sims.plant.plant.lightest_point_mass_kg`) at the foot of a box's
+  wall meets two of them in the same direction (the wall's normal damper and the ground's stiction
+  damper, 45 N s/m each: ``2 b dt / m = 3.4`` at 1 ms, above the explicit step's limit 2) and the
+  wall's regularised friction (slope ``mu f_n / V_REG``, 100x more): the foot oscillated at the
+  step rate (its x velocity +-0.9 m/s every 1 ms, the wall force +-60 N). Halving the step
+  (:data:`SIM_DT_NS`) and capping the wall friction's slope at ``m / dt`` end it (joint-velocity
+  second-difference ratio 1.08 -> 0.10);
+- the controller amplified it: eq 15's contact drift ``Jdot_C qd`` at the *measured* velocity gave
+  the knee's feedforward a velocity gain up to 0.10 N m s/rad, 3.5x its PD damping (0.030, at the
+  zero-order-hold cap), so the feedforward carried the oscillation (recomputed with ``qd = 0`` in
+  the drift: 0.85 -> 0.06). ``drift_velocity="planned"`` evaluates it at the plan's velocity.
 """
 
 from __future__ import annotations
@@ -40,6 +62,8 @@ from pipeline import RobotModel, RobotSpec
 
 from ..control.gaits import CrawlGait, crawl_plan
 from ..control.motions import PlannedMotion
+from ..control.reflexes import Reflexes
+from ..plant.sensors import FootSensing
 from .scenario import FallCriteria, PlannedSource, Scenario, TerrainSpec
 
 __all__ = ["COMPLIANT_KP_CAP", "DURATION_S", "GAIT", "QUADRUPED_SCENARIOS", "SIM_DT_NS", "STIFF_KP_CAP", "Crawl"]
@@ -60,6 +84,7 @@ class Crawl(PlannedSource):
 
 
 GAIT = CrawlGait(stride_m=0.08, lift_m=0.05, shift_s=0.5, swing_s=0.4)
+REFLEXES = Reflexes()
 SIM_DT_NS = 500_000  # 2 kHz plant: the contact dampers on a 26 g foot are stable (module docstring)
 STIFF_KP_CAP = 1.0
 COMPLIANT_KP_CAP = 0.25
@@ -88,6 +113,8 @@ def _crawl(name: str, description: str, terrain: str) -> Scenario:
         seed=0,
         sim_dt_ns=SIM_DT_NS,
         drift_velocity="planned",
+        foot_sensing=FootSensing(),
+        reflexes=REFLEXES,
         terrain=TerrainSpec(terrain),
     )
 

@@ -22,7 +22,9 @@ from pipeline.errors import InputError, UnknownNameError
 
 from ..control.gains import BalanceGains
 from ..control.motions import Motion, PlannedMotion
+from ..control.reflexes import Reflexes
 from ..plant.ground import GroundParams
+from ..plant.sensors import FootSensing
 from ..plant.terrain import TERRAINS, Terrain
 
 __all__ = ["CONTROL_DT_NS", "PLAN_CACHE_SIZE", "SIM_DT_NS", "FallCriteria", "MotionSource", "PlannedSource",
@@ -168,6 +170,9 @@ class Scenario:
     sim_dt_ns: int = SIM_DT_NS  # the plant's step; divides CONTROL_DT_NS
     # rough ground (None: flat ground, and the log's parameters hold no terrain)
     terrain: TerrainSpec | None = None
+    # foot load cells (None: none) and the terrain reflexes that read them (None: the plan's stance, unchanged)
+    foot_sensing: FootSensing | None = None
+    reflexes: Reflexes | None = None
     # per controller, fields that differ from the scenario's (e.g. {"pd": {"gain_kp_cap": 1.0}})
     controller_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
@@ -175,6 +180,8 @@ class Scenario:
         if not (isinstance(self.sim_dt_ns, int) and self.sim_dt_ns > 0 and CONTROL_DT_NS % self.sim_dt_ns == 0):
             raise InputError(f"scenario {self.name!r}: sim_dt_ns must be a positive integer dividing the control "
                              f"period {CONTROL_DT_NS} ns, got {self.sim_dt_ns!r}")
+        if self.reflexes is not None and self.foot_sensing is None:
+            raise InputError(f"scenario {self.name!r}: reflexes need foot_sensing (the load cells they read)")
         names = {f.name for f in fields(self)} - {"name", "controllers", "controller_overrides"}
         for controller, over in self.controller_overrides.items():
             if controller not in self.controllers:
@@ -218,6 +225,10 @@ class Scenario:
             "fall": self.fall.to_json(),
             "seed": self.seed,
         }
+        if self.foot_sensing is not None:
+            out["foot_sensing"] = self.foot_sensing.to_json()
+        if self.reflexes is not None:
+            out["reflexes"] = self.reflexes.to_json()
         if self.terrain is not None:
             out["terrain"] = self.terrain.build(self.seed).description
             out["controller_overrides"] = {c: dict(o) for c, o in self.controller_overrides.items()}

@@ -79,3 +79,29 @@ def test_obstacles_low_gain_pdff_keeps_walking(sim_run):
     assert not result.fell
     assert _distance_m(sink) > 0.06, _distance_m(sink)
     assert _count(result, "stumble") >= 1  # the terrain was met: the plan never knew about it
+
+
+@pytest.mark.slow
+def test_rockboard_swing_stops_on_the_relief_and_the_id_uses_the_sensed_contact(sim_run):
+    """The front-left foot's first swing (1.9-2.3 s in the plan) comes down on the unperceived rock board:
+    its load cell senses the touch-down before the plan's (an "early" touch-down, the foot 2-4 cm above the
+    plan's flat ground); from then on the controller's eq-15 contact set has the foot, though the plan
+    still has it in swing; it holds there (within 5 mm over the next 0.3 s) instead of being pushed down
+    to the believed ground; and the feedforward does not chatter (second-difference ratio of the knee
+    below 0.15; measured 0.09 here, 0.70 on the rock board before issue 14)."""
+    result, sink, setup = sim_run("quadruped_rockboard", "pdff", 2.6)
+    assert not result.fell
+    (t_td_ns, _, detail), *_ = [e for e in result.events if e[1] == "touchdown" and e[2]["foot"] == "fl_foot"]
+    t_td = t_td_ns * 1e-9
+    assert detail["timing"] == "early" and t_td < 2.29, (t_td, detail)
+    t = sink.array("t_ns") * 1e-9
+    k_td = int(np.searchsorted(t, t_td))
+    z = sink.array("truth_position")[:, setup.plant.point_names.index("fl_foot"), 2]
+    assert 0.02 <= z[k_td] <= 0.045, z[k_td]
+    assert np.all(np.abs(z[k_td:k_td + 150] - z[k_td]) < 0.005)
+    planned = [setup.motion.stance_at(x) for x in t]
+    held = [k for k in range(k_td, len(t)) if "fl_foot" not in planned[k]]
+    assert held and all("fl_foot" in sink.contacts[k] for k in held)
+    knee = setup.controller.model.joint_names.index("fl_knee_flex")
+    ff = sink.array("tau_ff")[:, knee]
+    assert np.sqrt(np.mean(np.diff(ff, 2) ** 2)) < 0.15 * np.sqrt(np.mean(ff**2))

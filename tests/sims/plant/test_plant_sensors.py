@@ -1,0 +1,92 @@
+"""The foot load cells (:class:`sims.plant.sensors.FootLoadSensors`) and the plant's contact numerics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sims.robots
+from sims.plant import (
+    Box,
+    DartPinocchioMap,
+    FootLoadSensors,
+    FootSensing,
+    GroundParams,
+    PenaltyGround,
+    Plant,
+    Terrain,
+    load_skeleton,
+)
+from sims.plant.plant import lightest_point_mass_kg
+
+
+@pytest.fixture(scope="module")
+def quadruped_plant():
+    spec = sims.robots.load("quadruped")
+    model = spec.model()
+    plant = Plant(spec, model, GroundParams.for_robot(model.total_mass_kg, 4), sim_dt=5e-4)
+    q = model.neutral()
+    q[7:] = model.joint_vector(spec.nominal_q)
+    q[2] = spec.nominal_base_height_m - 0.002  # feet 2 mm into the ground
+    plant.reset(q)
+    for _ in range(3):
+        plant.step(np.zeros(model.n_joints))
+    return spec, model, plant
+
+
+def test_load_cells_read_the_ground_force_along_each_shank(quadruped_plant):
+    """Without noise each foot's reading is its ground force (the plant's, world frame) dotted with its
+    shank's z axis (DART's body rotation), to rounding; the feet of a robot standing on the ground all read
+    compression, 3.3-4.8 N here (25 N over four feet, shanks tilted 15-30 degrees)."""
+    spec, _, plant = quadruped_plant
+    loads = FootLoadSensors(spec, plant, FootSensing(noise_N=0.0), seed=0).read()
+    for k, foot in enumerate(spec.feet):
+        (point,) = spec.feet[foot]
+        i = plant.point_names.index(point)
+        axis = plant.skel.getBodyNode(spec.contact_points[i].link).getWorldTransform().matrix()[:3, 2]
+        np.testing.assert_allclose(loads[k], plant.force[i] @ axis, rtol=1e-12)
+    assert np.all(loads > 3.0) and np.all(loads < 5.0), loads
+
+
+def test_load_cell_noise_is_seeded_with_the_stated_spread(quadruped_plant):
+    """The same seed gives the same readings; 4000 readings of 0.1 N noise have a standard deviation
+    within 5% of 0.1 N (the sampling error of a standard deviation over 4000 draws is 1.1%)."""
+    spec, _, plant = quadruped_plant
+    clean = FootLoadSensors(spec, plant, FootSensing(noise_N=0.0), seed=0).read()
+    a = FootLoadSensors(spec, plant, FootSensing(noise_N=0.1), seed=7)
+    b = FootLoadSensors(spec, plant, FootSensing(noise_N=0.1), seed=7)
+    ra = np.array([a.read() for _ in range(1000)])
+    np.testing.assert_array_equal(ra, np.array([b.read() for _ in range(1000)]))
+    assert abs(float(np.std(ra - clean)) - 0.1) < 0.005
+
+
+def test_lightest_point_mass_matches_darts_operational_inertia(quadruped_plant):
+    """``lightest_point_mass_kg`` (Pinocchio) equals the least eigenvalue of DART's ``(J M^-1 J^T)^-1`` of
+    the feet in the nominal posture (26 g for the quadruped's feet, sideways)."""
+    spec, model, _ = quadruped_plant
+    skel = load_skeleton(spec.urdf_xml, spec.name)
+    q = model.neutral()
+    q[2], q[7:] = spec.nominal_base_height_m, model.joint_vector(spec.nominal_q)
+    DartPinocchioMap(skel, model).set_dart_state(skel, q)
+    Minv = np.linalg.inv(np.asarray(skel.getMassMatrix()))
+    masses = []
+    for c in spec.contact_points:
+        J = np.asarray(skel.getWorldJacobian(skel.getBodyNode(c.link), np.asarray(c.offset_m)))[3:]  # linear rows
+        masses.append(np.linalg.eigvalsh(np.linalg.inv(J @ Minv @ J.T)).min())
+    np.testing.assert_allclose(lightest_point_mass_kg(spec, model), min(masses), rtol=1e-8)
+    assert 0.02 < min(masses) < 0.03
+
+
+def test_wall_friction_viscous_slope_is_capped():
+    """A point 2 mm into a box's side wall, sliding down it at 1 mm/s: the regularised friction would be
+    ``mu f_n v / V_REG``; with the cap ``c_max`` it is ``c_max v`` when that is smaller (and unchanged when not)."""
+    box = Box(x=0.5, y=0.0, size_x=0.1, size_y=0.1, height=0.03)
+    ground = GroundParams.for_robot(2.56, 4)
+    k, b, mu = ground.stiffness_N_per_m, ground.damping_Ns_per_m, ground.friction
+    vz = -0.001
+    fn = k * 0.002
+    for cap, expected in ((10.0, -10.0 * vz), (1e9, -mu * fn * vz / PenaltyGround.WALL_V_REG_MPS)):
+        penalty = PenaltyGround(ground, Terrain((box,)), 1, max_wall_viscous_Ns_per_m=cap)
+        penalty.terrain_contact(0, 0.449, 0.0, 0.01, 0.0, 0.0, 0.0, k, b, mu)  # outside, then in through -x
+        _, wall = penalty.terrain_contact(0, 0.452, 0.0, 0.01, 0.0, 0.0, vz, k, b, mu)
+        np.testing.assert_allclose(wall, (-fn, 0.0, expected), rtol=1e-12)
