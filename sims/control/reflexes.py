@@ -6,10 +6,15 @@ controller and turns the plan's :class:`~sims.control.controller.Reference` into
 controller tracks, from the foot load cells (:class:`sims.plant.sensors.FootLoadSensors`):
 
 - **sensed contact**: :class:`ContactEstimator`, a threshold with hysteresis (``touch_on_N`` /
-  ``touch_off_N``) and a debounce of ``debounce_frames`` control frames on each foot's load;
+  ``touch_off_N``) and a debounce of ``debounce_frames`` control frames on each foot's *support load*:
+  the vertical (world) component of its three-axis force sensor, counted only when the force lies within
+  ``support_cone`` of the vertical (:meth:`TerrainReflexes.support_loads`; measured on the obstacle
+  field: a box's side wall hit in swing, read along the shank alone, was taken for a touch-down);
 - **the stance set** given to the inverse dynamics (eq 15's ``J_C``) is the feet in *stance*: feet
   that touched down (sensed) and that the plan has not lifted yet; a planned lift-off takes the foot
   out at once (the controller unloads it);
+- touch-downs are events (``touchdown``: foot, timing ``early`` / ``on_time`` / ``late`` / ``slid``, the
+  planned time, ``height_m`` the foothold's measured height above the plan's believed ground);
 - **early touch-down** (sensed contact in the descending part of a swing, ``u >= early_phase``,
   after the foot was airborne): the swing **stops**; the foot holds where it touched (its target
   ``preload_m`` lower, so the compliant PD presses it onto the ground as the plan's flat-ground
@@ -18,7 +23,13 @@ controller tracks, from the foot load cells (:class:`sims.plant.sensors.FootLoad
 - **late touch-down** (the plan's touch-down time came, no contact): the foot **extends**, its target
   moving down at up to ``search_speed_mps`` (smooth start over ``search_ramp_s``) by at most
   ``max_extension_m`` below the plan, until it senses the ground;
-- **lost contact** (a stance foot's sensor off for ``lost_contact_frames``): it searches down again;
+- **a dropped foot** (a stance foot measured ``drop_m`` below its hold: it slid off an edge, or down the
+  side of a box it had hit in swing, which its load cell took for a touch-down): held anew where it is if
+  it senses contact, else it searches down from there (a foot held above where it stands would lift the
+  body: measured, a fall on the obstacle field);
+- **unloading** (a stance foot's sensor off for ``lost_contact_frames``) is reported (``contact_lost``);
+  the foot stays in the stance set (the crawl unloads the foot it will lift next: measured on flat
+  ground, dropping it from eq 15's set made contact flicker);
 - **swing**: from wherever the foot stood, the offset from the plan's foothold decays along the
   plan's swing (minimum jerk over the planned swing time), so every swing aims at the plan's landing
   point on the believed-flat ground (an obstacle then stops it early, a hole extends it).
@@ -67,9 +78,10 @@ ReflexEvent = tuple[str, dict[str, Any]]
 class Reflexes:
     """Parameters of :class:`TerrainReflexes` (SI units; frames are control frames)."""
 
-    touch_on_N: float = 1.0  # sensed contact: load above this for debounce_frames
+    touch_on_N: float = 1.0  # sensed contact: support load above this for debounce_frames
     touch_off_N: float = 0.5  # ... and lost below this for debounce_frames
     debounce_frames: int = 2
+    support_cone: float = 1.0  # a foot force leaning more than atan(this) from the vertical is no support (45 deg)
     early_phase: float = 0.5  # a swing's touch-down counts from this phase (the descending half)
     search_speed_mps: float = 0.1  # late touch-down: the foot target extends down at this speed
     search_ramp_s: float = 0.05  # ... reached after this time (constant acceleration)
@@ -77,6 +89,7 @@ class Reflexes:
     preload_m: float = 0.003  # a foot that touches down settles to this far below where it touched ...
     settle_s: float = 0.05  # ... in this time (minimum jerk from its target at touch-down)
     lost_contact_frames: int = 20  # a stance foot unloaded this long (40 ms) is reported (event contact_lost)
+    drop_m: float = 0.008  # a stance foot this far below its hold slid off it: held anew, or searching if unloaded
     ik_damping: float = 1e-8  # damped least squares of the leg IK and rates (m^2: singular legs stay finite)
 
     def __post_init__(self) -> None:
@@ -87,7 +100,7 @@ class Reflexes:
             raise InputError("reflexes: debounce_frames and lost_contact_frames must be >= 1")
         if not (math.isfinite(self.preload_m) and self.preload_m >= 0):
             raise InputError(f"reflexes preload_m must be finite and >= 0, got {self.preload_m!r}")
-        for name in ("search_speed_mps", "search_ramp_s", "max_extension_m", "settle_s"):
+        for name in ("search_speed_mps", "search_ramp_s", "max_extension_m", "settle_s", "drop_m", "support_cone"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise InputError(f"reflexes {name} must be finite and > 0, got {getattr(self, name)!r}")
         if not 0.0 <= self.early_phase <= 1.0:
@@ -149,7 +162,7 @@ class TerrainReflexes:
     """The reflexes of :mod:`this module <sims.control.reflexes>` for one run (stateful; one per run).
 
     ``stance_at(t)`` is the motion's planned stance (to find the planned touch-down of a swing).
-    Call it once per control frame: ``reflexes(t, q, ref, load_N) -> (reference, events)``.
+    Call it once per control frame: ``reflexes(t, q, ref, force_N) -> (reference, events)``.
     """
 
     def __init__(self, spec: RobotSpec, model: RobotModel, config: Reflexes,
@@ -175,6 +188,7 @@ class TerrainReflexes:
         self._reach = [REACH_FRACTION * float(np.linalg.norm(X.translation - h)) for X, h in zip(X0, self._hips,
                                                                                                   strict=True)]
         self._started = False
+        self._z_plan = 0.0  # the plan's base height above its believed ground (m), as of the last frame
 
     def _joint_id(self, col: int) -> int:
         """The Pinocchio joint id of actuated-joint column ``col``."""
@@ -249,7 +263,7 @@ class TerrainReflexes:
             st.o0 = p_plan + offset  # the target at touch-down (world), where the settling starts
             st.hold = p_meas - np.array([0.0, 0.0, c.preload_m])
             return "touchdown", {"foot": foot, "timing": timing, "planned_t_s": st.t_land,
-                                 "foothold_offset_m": offset.tolist(), "foot_offset_m": (p_meas - p_plan).tolist()}
+                                 "height_m": float(p_meas[2] + self._z_plan)}
 
         lift_off = st.planned and not planned
         st.planned = planned
@@ -259,6 +273,11 @@ class TerrainReflexes:
             return None
         if st.mode == STANCE:
             st.lost = st.lost + 1 if not contact else 0
+            if p_meas[2] < st.hold[2] - c.drop_m:  # it slid off its hold (an edge, a wall it had met)
+                if contact:
+                    return touch("slid")
+                st.mode, st.o0, st.t0 = SEARCH, p_meas - p_plan, t
+                return "search", {"foot": foot, "reason": "dropped", "drop_m": float(st.hold[2] - p_meas[2])}
             if st.lost == c.lost_contact_frames:  # reported once per unloading; the foot stays a contact
                 return "contact_lost", {"foot": foot}
         elif st.mode == SWING:
@@ -275,16 +294,32 @@ class TerrainReflexes:
             return touch("late")
         return None
 
-    def __call__(self, t: float, q: np.ndarray, ref: Reference, load_N: np.ndarray
+    def support_loads(self, q: np.ndarray, X_m: list[pin.SE3], force_N: np.ndarray) -> np.ndarray:
+        """Each foot's support load (n_feet,; N): the vertical world component of its sensed force (each row of
+        ``force_N`` in its foot link's frame, turned into the world with the measured base orientation and
+        joints), or 0 when the force leans more than ``atan(support_cone)`` from the vertical (a box's side
+        wall pushing the foot back is no foothold)."""
+        x, y, z, w = q[3:7].tolist()
+        R = pin.Quaternion(w, x, y, z).toRotationMatrix()
+        out = np.zeros(len(self.feet))
+        for k, X in enumerate(X_m):
+            f = R @ (X.rotation @ force_N[k])
+            if f[2] >= self.config.support_cone * math.hypot(f[0], f[1]):
+                out[k] = f[2]
+        return out
+
+    def __call__(self, t: float, q: np.ndarray, ref: Reference, force_N: np.ndarray
                  ) -> tuple[Reference, list[ReflexEvent]]:
-        """The adapted reference at control time ``t`` (s) from the measured ``q`` and the feet's loads (N)."""
-        contact = self.estimator.update(np.asarray(load_N, dtype=float))
+        """The adapted reference at control time ``t`` (s) from the measured ``q`` and the feet's sensed forces
+        (n_feet, 3; N, each in its foot link's frame, :class:`sims.plant.sensors.FootLoadSensors`)."""
         _, X_m = self._kinematics(q[7:])
+        contact = self.estimator.update(self.support_loads(q, X_m, np.asarray(force_N, dtype=float)))
         drift_p = self._drift(ref.q_des, ref.v_des)
         J_p, X_p = self._kinematics(ref.q_des)
         base = np.zeros((3, 3))  # the plan's base: position (x, y, 0), velocity, acceleration (world)
         if ref.base_xy is not None:
             base[:, :2] = ref.base_xy
+        z_meas = self._measured_heights(q, ref, X_m, X_p)
         events: list[ReflexEvent] = []
         offsets = []
         for k, foot in enumerate(self.feet):
@@ -292,6 +327,8 @@ class TerrainReflexes:
             plan = (base[0] + X_p[k].translation, base[1] + J @ ref.v_des[cols],
                     base[2] + J @ ref.a_des[cols] + drift_p[k][:3])
             p_meas = base[0] + X_m[k].translation
+            if z_meas is not None:
+                p_meas[2] = z_meas[k]
             if not self._started:
                 st.hold, st.planned, st.t0 = p_meas.copy(), foot in ref.stance, -math.inf
                 st.o0 = st.hold
@@ -343,6 +380,21 @@ class TerrainReflexes:
                 break
         self._last = (np.array(qj_plan), q[7:].copy())
         return q[7:].copy()
+
+    def _measured_heights(self, q: np.ndarray, ref: Reference, X_m: list[pin.SE3], X_p: list[pin.SE3]
+                          ) -> np.ndarray | None:
+        """Each foot's measured height (n_feet,) in the plan's coordinates (base at z = 0): its world height from
+        the measured base pose and joints, minus the plan's base height above its believed ground (where the
+        plan's stance feet put it); None when the plan has no foot down. A hold point measured so keeps the
+        body's tilt and sag out of the foot targets (measured relative to the body, a tilted body at a
+        touch-down would be held tilted)."""
+        planned = [k for k, f in enumerate(self.feet) if f in ref.stance]
+        if not planned:
+            return None
+        x, y, z, w = q[3:7].tolist()
+        R = pin.Quaternion(w, x, y, z).toRotationMatrix()
+        z_plan = self._z_plan = -float(np.mean([X_p[k].translation[2] for k in planned]))
+        return np.array([q[2] + float(R[2] @ X.translation) - z_plan for X in X_m])
 
     def _adapted_joints(self, ref: Reference, J_p: list[np.ndarray], X_p: list[pin.SE3], drift_p: list[np.ndarray],
                         offsets: list[tuple[np.ndarray, np.ndarray, np.ndarray]]

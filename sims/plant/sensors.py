@@ -1,12 +1,13 @@
-"""Modelled sensors of the plant: a load cell per foot (LittleDog-style foot force sensing).
+"""Modelled sensors of the plant: a force sensor per foot (LittleDog-style foot force sensing).
 
 A controller that adapts to terrain it cannot see must learn where the ground is from what the robot
-measures, not from the simulator's contact state. :class:`FootLoadSensors` models a uniaxial load cell
-in each foot's link: it reads the ground force on the foot's contact points (the plant's penalty force,
-summed over the foot's points, world frame) projected on the link's z axis (the shank axis of a point
-foot, the sole normal of a flat foot), plus seeded zero-mean Gaussian noise. Compression is positive.
-It is sampled at the control instant from the plant's last simulation step (the force computed from
-the state before that step: 0.5-1 ms old), the way a real sensor is read by the control loop.
+measures, not from the simulator's contact state. :class:`FootLoadSensors` models a three-axis force
+sensor in each foot's link: it reads the ground force on the foot's contact points (the plant's penalty
+force, summed over the foot's points) in the link's frame (the shank of a point foot, the sole of a flat
+foot), plus seeded zero-mean Gaussian noise on each axis. The controller turns it into the world with its
+own kinematics and base estimate (:class:`sims.control.reflexes.TerrainReflexes`). It is sampled at the
+control instant from the plant's last simulation step (the force computed from the state before that
+step: 0.5-1 ms old), the way a real sensor is read by the control loop.
 
 Parameters are data (:class:`FootSensing`, in the scenario and the log's parameters).
 """
@@ -26,11 +27,13 @@ __all__ = ["FootLoadSensors", "FootSensing"]
 
 @dataclass(frozen=True)
 class FootSensing:
-    """A foot load cell per foot: noise standard deviation ``noise_N`` (N), zero-mean Gaussian, seeded.
+    """A three-axis foot force sensor per foot: noise standard deviation ``noise_N`` (N) on each axis,
+    zero-mean Gaussian, seeded.
 
-    The default 0.25 N is 1% of the quadruped's weight (25 N); a stance foot carries 5-12 N, so the
-    contact thresholds of :class:`sims.control.reflexes.Reflexes` (2.0 / 1.0 N) sit 4-8 noise
-    standard deviations above zero load (chosen, not from a data sheet).
+    The default 0.1 N is 0.4% of the quadruped's weight (25 N); a stance foot carries 1-12 N (the crawl
+    unloads the foot it lifts next to about 1 N), and the contact thresholds of
+    :class:`sims.control.reflexes.Reflexes` (1.0 / 0.5 N) sit 5-10 noise standard deviations above zero
+    load (chosen, not from a data sheet).
     """
 
     noise_N: float = 0.1
@@ -40,14 +43,14 @@ class FootSensing:
             raise InputError(f"foot sensing noise_N must be finite and >= 0, got {self.noise_N!r}")
 
     def to_json(self) -> dict[str, float | str]:
-        return {**asdict(self), "measures": "ground force on the foot along its link's z axis (N, compression > 0)"}
+        return {**asdict(self), "measures": "ground force on the foot in its link's frame (N, 3 axes)"}
 
 
 class FootLoadSensors:
-    """The load cells of every foot of ``spec`` (in ``spec.feet`` order), read from a :class:`~sims.plant.Plant`.
+    """The force sensors of every foot of ``spec`` (in ``spec.feet`` order), read from a :class:`~sims.plant.Plant`.
 
-    ``read()`` returns ``(n_feet,)`` loads in N. The noise is drawn from ``numpy.random.default_rng(seed)``:
-    the same scenario and seed give the same readings.
+    ``read()`` returns ``(n_feet, 3)`` forces in N, each in its foot link's frame. The noise is drawn from
+    ``numpy.random.default_rng(seed)``: the same scenario and seed give the same readings.
     """
 
     def __init__(self, spec: RobotSpec, plant, sensing: FootSensing, seed: int) -> None:
@@ -68,12 +71,11 @@ class FootLoadSensors:
         self._rng = np.random.default_rng(seed)
 
     def read(self) -> np.ndarray:
-        """Each foot's load (N): the ground force on its points along its link's z axis, plus noise."""
+        """Each foot's force (n_feet, 3; N): the ground force on its points in its link's frame, plus noise."""
         F = self.plant.force
-        out = np.empty(len(self.feet))
+        out = np.empty((len(self.feet), 3))
         for k, (idx, bn) in enumerate(zip(self._points, self._bodies, strict=True)):
-            axis = bn.getWorldTransform().matrix()[:3, 2]
-            out[k] = float(F[idx].sum(axis=0) @ axis)
+            out[k] = bn.getWorldTransform().matrix()[:3, :3].T @ F[idx].sum(axis=0)
         if self.sensing.noise_N > 0:
             out += self._rng.normal(0.0, self.sensing.noise_N, size=out.shape)
         return out

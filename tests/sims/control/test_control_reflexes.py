@@ -34,9 +34,20 @@ def crawl():
     return spec, model, plan
 
 
+def _sensed(crawl, q: np.ndarray, loads: np.ndarray, horizontal_N: float = 0.0) -> np.ndarray:
+    """Foot sensor readings (n_feet, 3; each in its link's frame) of vertical world forces ``loads`` (N), plus
+    ``horizontal_N`` along world -x, with the robot at ``q``."""
+    spec, model, _ = crawl
+    data = model.model.createData()
+    pin.framesForwardKinematics(model.model, data, q)
+    return np.array([data.oMf[model.model.getFrameId(foot_reference(spec, f))].rotation.T @ [-horizontal_N, 0, load]
+                     for f, load in zip(spec.feet, loads, strict=True)])
+
+
 def _run(crawl, load_of, t_end: float, config: Reflexes | None = None):
-    """Step the reflexes from t = 0 to ``t_end``; ``load_of(foot, t, planned_stance)`` gives each load (N).
-    Returns per frame (t, reference, events) and the reflexes."""
+    """Step the reflexes from t = 0 to ``t_end``; ``load_of(foot, t, planned_stance)`` gives each vertical
+    load (N). The measured base is the plan's (upright at the spec's standing height). Returns per frame
+    (t, reference, events) and the reflexes."""
     spec, model, plan = crawl
     R = TerrainReflexes(spec, model, config or Reflexes(), plan.stance_at, DT)
     q = model.neutral()
@@ -45,8 +56,9 @@ def _run(crawl, load_of, t_end: float, config: Reflexes | None = None):
     for k in range(round(t_end / DT) + 1):
         t = k * DT
         ref = plan(t)
+        q[:2], q[2] = ref.base_xy[0], spec.nominal_base_height_m
         loads = np.array([load_of(f, t, f in ref.stance) for f in R.feet])
-        new, events = R(t, q, ref, loads)
+        new, events = R(t, q, ref, _sensed(crawl, q, loads))
         q = q.copy()
         q[7:] = new.q_des  # perfect tracking
         out.append((t, new, events))
@@ -142,6 +154,21 @@ def test_target_velocities_are_the_derivative_of_the_targets(crawl, case):
         fd = (out[k + 1][1].q_des - out[k - 1][1].q_des) / (2 * DT)
         worst = max(worst, float(np.abs(fd - out[k][1].v_des).max()))
     assert worst < FD_TOL_RADPS, worst
+
+
+def test_support_load_is_the_vertical_force_within_the_cone(crawl):
+    """The support load is the sensed force's vertical world component (the sensor reads in the shank's frame,
+    the shanks lean 15-30 degrees): 5 N straight up reads 5 N; 5 N up with 4 N sideways (39 degrees from the
+    vertical, inside the 45-degree cone) still 5 N; 3 N up with 4 N sideways (53 degrees: a box's wall) 0."""
+    spec, model, plan = crawl
+    R = TerrainReflexes(spec, model, Reflexes(), plan.stance_at, DT)
+    q = model.neutral()
+    q[2], q[7:] = spec.nominal_base_height_m, plan.q[0]
+    _, X_m = R._kinematics(q[7:])
+    n = len(spec.feet)
+    for up, side, expected in ((5.0, 0.0, 5.0), (5.0, 4.0, 5.0), (3.0, 4.0, 0.0)):
+        loads = R.support_loads(q, X_m, _sensed(crawl, q, np.full(n, up), side))
+        np.testing.assert_allclose(loads, np.full(n, expected), atol=1e-12)
 
 
 def test_planned_drift_keeps_the_measured_velocity_out_of_the_desired_accelerations(crawl):

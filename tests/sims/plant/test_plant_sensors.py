@@ -34,18 +34,19 @@ def quadruped_plant():
     return spec, model, plant
 
 
-def test_load_cells_read_the_ground_force_along_each_shank(quadruped_plant):
-    """Without noise each foot's reading is its ground force (the plant's, world frame) dotted with its
-    shank's z axis (DART's body rotation), to rounding; the feet of a robot standing on the ground all read
-    compression, 3.3-4.8 N here (25 N over four feet, shanks tilted 15-30 degrees)."""
+def test_foot_sensors_read_the_ground_force_in_each_shank_frame(quadruped_plant):
+    """Without noise each foot's reading is its ground force (the plant's, world frame) in its shank's frame
+    (DART's body rotation), to rounding: turned back into the world it is the plant's force; the feet of a
+    robot standing on the ground push up with 3.3-4.5 N each (25 N over four feet)."""
     spec, _, plant = quadruped_plant
-    loads = FootLoadSensors(spec, plant, FootSensing(noise_N=0.0), seed=0).read()
+    forces = FootLoadSensors(spec, plant, FootSensing(noise_N=0.0), seed=0).read()
+    assert forces.shape == (4, 3)
     for k, foot in enumerate(spec.feet):
         (point,) = spec.feet[foot]
         i = plant.point_names.index(point)
-        axis = plant.skel.getBodyNode(spec.contact_points[i].link).getWorldTransform().matrix()[:3, 2]
-        np.testing.assert_allclose(loads[k], plant.force[i] @ axis, rtol=1e-12)
-    assert np.all(loads > 3.0) and np.all(loads < 5.0), loads
+        R = plant.skel.getBodyNode(spec.contact_points[i].link).getWorldTransform().matrix()[:3, :3]
+        np.testing.assert_allclose(R @ forces[k], plant.force[i], rtol=0, atol=1e-12)
+        assert 3.0 < plant.force[i][2] < 5.0
 
 
 def test_load_cell_noise_is_seeded_with_the_stated_spread(quadruped_plant):
