@@ -1,7 +1,10 @@
 """The replay of one batch of frames as small named steps (``F`` frames, batched linear algebra throughout)::
 
-    contact_sets -> dynamics (Pinocchio) -> eq 15/16 -> measured acceleration -> estimators (eq 17, eq 6)
-      -> per-foot forces (and their error against truth) -> consistency, numerics -> continuity
+    contact_sets -> dynamics (Pinocchio) -> eq 15/16 -> force sources (pred, the selected estimators)
+      -> per-foot forces (and their error against truth) -> feasibility -> consistency, numerics -> continuity
+
+A batch comes with its context (:class:`~.window.BatchWindow`: the frames before and after it that the
+estimators' filters need), so a streamed replay computes what one batch of the whole log would.
 
 :func:`replay_batch` chains them into a :class:`~.result.FrameResult`. Only Pinocchio's model evaluation loops
 over frames.
@@ -9,6 +12,7 @@ over frames.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,14 +21,17 @@ from ..dynamics.checks import constraint_consistency
 from ..dynamics.decomposition import InverseDynamicsResult, inverse_dynamics
 from ..dynamics.grouped import ContactFactorization, contact_singular_values
 from ..dynamics.svd import contact_decomposition
+from ..errors import InputError
 from ..io.source import FrameBatch
 from .columns import TRUTH
 from .context import ReplayContext
 from .continuity import Continuity
-from .estimators import ESTIMATORS, EstimatorInputs
+from .estimators import EstimatorInputs, available, selected_sources
+from .feasibility import check_batch, checked_sources
 from .result import FrameResult, JumpEvent, Jumps
+from .window import BatchWindow
 
-__all__ = ["ContactSets", "contact_sets", "measured_acceleration", "replay_batch"]
+__all__ = ["ContactSets", "contact_sets", "replay_batch"]
 
 
 @dataclass(frozen=True)
@@ -42,8 +49,8 @@ class ContactSets:
 
 
 def contact_sets(ctx: ReplayContext, batch: FrameBatch) -> ContactSets:
-    """The controller's contact belief (``contacts="log"``) or the truth points pressing harder than the
-    threshold (``contacts="truth"``)."""
+    """The controller's contact belief, or a robot log's detected contacts (``contacts="log"``), or the truth points
+    pressing harder than the threshold (``contacts="truth"``)."""
     cfg = ctx.config
     if cfg.contacts == "log":
         assert batch.contact_active is not None
@@ -60,17 +67,6 @@ def contact_sets(ctx: ReplayContext, batch: FrameBatch) -> ContactSets:
     return ContactSets(active, [tuple(names[row]) for row in uniq], set_of)
 
 
-def measured_acceleration(batch: FrameBatch, next_batch: FrameBatch | None) -> np.ndarray:
-    """``(F, nv)`` forward difference of the logged velocities over the stamps (the last frame against the next
-    batch's first; NaN at the log's last frame)."""
-    dt = np.diff(batch.t_ns).astype(float) * 1e-9
-    qdd = np.full_like(batch.v, np.nan)
-    qdd[:-1] = np.diff(batch.v, axis=0) / dt[:, None]
-    if next_batch is not None:
-        qdd[-1] = (next_batch.v[0] - batch.v[-1]) / ((int(next_batch.t_ns[0]) - int(batch.t_ns[-1])) * 1e-9)
-    return qdd
-
-
 def _cond_J(J_c: np.ndarray, rank: np.ndarray, decomposition: ContactFactorization | None = None) -> np.ndarray:
     """``(F,)`` condition of ``J_C (F, m, nv)`` on its ``rank (F,)`` independent rows, ``s_1 / s_rank`` (1
     without contacts): a nearly singular contact Jacobian (rows almost dependent, forces ill-determined)
@@ -82,22 +78,45 @@ def _cond_J(J_c: np.ndarray, rank: np.ndarray, decomposition: ContactFactorizati
     return np.where(rank > 0, s[:, 0] / np.where(rank > 0, s_k, 1.0), 1.0)
 
 
+@dataclass(frozen=True)
+class _Sources:
+    forces: dict[str, np.ndarray]  # (F, n_feet, 3) per source, truth first
+    errors: dict[str, np.ndarray]  # (F,) ||f - f_truth|| per estimator
+    lam: dict[str, np.ndarray]  # (F, m) contact forces per estimator, NaN rows invalid
+    seconds: dict[str, float]  # wall time per estimator on the batch
+    moments: dict[str, np.ndarray]  # (F, n_feet, 3) moments at the 6-D foot frames per estimator
+
+
 def _per_foot(ctx: ReplayContext, sets: ContactSets, m_max: int, x: EstimatorInputs,
-              truth: np.ndarray | None) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Each source's force on each foot ``(F, n_feet, 3)`` (truth first), and each estimator's error."""
+              truth: np.ndarray | None) -> _Sources:
+    """Each source's force on each foot ``(F, n_feet, 3)`` (truth first), its error, ``lambda``, time, and the
+    moments ``(F, n_feet, 3)`` at the 6-D foot frames (N m, world axes; only for a log whose contacts are foot
+    frames)."""
     F = x.batch.n_frames
     agg = np.stack([ctx.aggregation(s, m_max) for s in sets.unique])[sets.set_of]  # (F, 3 n_feet, m_max)
-    forces: dict[str, np.ndarray] = {} if truth is None else {TRUTH: truth}
-    errors: dict[str, np.ndarray] = {}
-    for name, estimator in ESTIMATORS.items():
-        lam, valid = estimator(x)
+    mom = (np.stack([ctx.moment_aggregation(s, m_max) for s in sets.unique])[sets.set_of]
+           if ctx.moment_feet else None)  # (F, 3 n_feet, m_max)
+    out = _Sources({} if truth is None else {TRUTH: truth}, {}, {}, {}, {})
+    for name in selected_sources(ctx.config):
+        if not available(name, x.batch, ctx.config):
+            continue
+        t0 = time.perf_counter()
+        lam, valid = x.estimate(name)
+        out.seconds[name] = time.perf_counter() - t0
+        if valid is not None:
+            lam = np.where(valid[:, None], lam, np.nan)
         per_foot = (agg @ np.nan_to_num(lam)[:, :, None]).reshape(F, -1, 3)
         if valid is not None:
             per_foot[~valid] = np.nan
-        forces[name] = per_foot
+        out.forces[name], out.lam[name] = per_foot, lam
+        if mom is not None:
+            m = (mom @ np.nan_to_num(lam)[:, :, None]).reshape(F, -1, 3)
+            if valid is not None:
+                m[~valid] = np.nan
+            out.moments[name] = m
         if truth is not None:
-            errors[name] = np.linalg.norm((per_foot - truth).reshape(F, -1), axis=1)
-    return forces, errors
+            out.errors[name] = np.linalg.norm((per_foot - truth).reshape(F, -1), axis=1)
+    return out
 
 
 def _truth_per_foot(ctx: ReplayContext, batch: FrameBatch) -> np.ndarray | None:
@@ -112,8 +131,8 @@ def _truth_per_foot(ctx: ReplayContext, batch: FrameBatch) -> np.ndarray | None:
 
 def _numerics(ctx: ReplayContext, batch: FrameBatch, sets: ContactSets, res: InverseDynamicsResult,
               J_c: np.ndarray) -> dict[str, np.ndarray]:
-    assert batch.tau_ff is not None
-    err_ff = np.max(np.abs(res.tau - batch.tau_ff), axis=1)
+    has_ff = ctx.log.has_feedforward and batch.tau_ff is not None
+    err_ff = np.max(np.abs(res.tau - batch.tau_ff), axis=1) if has_ff else None
     return {
         "n_contacts": sets.active.sum(axis=1).astype(np.int64),
         "rows_J": np.asarray(res.n_rows, dtype=np.int64),
@@ -123,27 +142,38 @@ def _numerics(ctx: ReplayContext, batch: FrameBatch, sets: ContactSets, res: Inv
         "cond_A": np.asarray(res.cond_A, dtype=float),
         "underactuated": np.asarray(res.underactuated, dtype=bool),
         "residual_eq15": np.asarray(res.residual, dtype=float),
-        "tau_ff_error_Nm": err_ff if ctx.log.has_feedforward else np.full(batch.n_frames, np.nan),
+        "tau_ff_error_Nm": err_ff if err_ff is not None else np.full(batch.n_frames, np.nan),
     }
 
 
-def replay_batch(ctx: ReplayContext, batch: FrameBatch, next_batch: FrameBatch | None,
-                 continuity: Continuity | None) -> FrameResult:
-    """Replay one batch (``next_batch``: the one after it, for the measured acceleration of the last frame)."""
-    assert batch.qdd_des is not None
+def replay_batch(ctx: ReplayContext, window: BatchWindow, continuity: Continuity | None) -> FrameResult:
+    """Replay one batch (``window``: the batch with the context its estimators need).
+
+    The inverse dynamics takes the log's ``qdd_des`` (a controller's log), else the acceleration estimated from the
+    measurements (``batch.qdd``: a robot's log), and the residual ``tau - tau_id`` per joint is reported where a
+    robot's log has efforts."""
+    batch = window.batch
+    qdd = batch.qdd_des if batch.qdd_des is not None else batch.qdd
+    if qdd is None:
+        raise InputError(f"{ctx.log.source}: the frames have neither desired nor estimated accelerations")
     sets = contact_sets(ctx, batch)
     fd = ctx.model.batch_dynamics(batch.q, batch.v, sets.per_frame)
-    res = inverse_dynamics(fd.M, fd.h, fd.J_c, batch.qdd_des, ctx.weights)
+    res = inverse_dynamics(fd.M, fd.h, fd.J_c, qdd, ctx.weights)
     dec = res.decomposition if res.decomposition is not None else contact_decomposition(fd.J_c)
-    qdd_meas = measured_acceleration(batch, next_batch)
-    x = EstimatorInputs(batch, fd, res, dec, qdd_meas, np.all(np.isfinite(qdd_meas), axis=1), ctx.log.has_feedforward)
-    forces, errors = _per_foot(ctx, sets, fd.J_c.shape[1], x, _truth_per_foot(ctx, batch))
-    jv, acc = constraint_consistency(fd.J_c, fd.Jdot_v, batch.v, batch.qdd_des)
+    x = EstimatorInputs(ctx, window, fd, res, dec, sets)
+    src = _per_foot(ctx, sets, fd.J_c.shape[1], x, _truth_per_foot(ctx, batch))
+    feasibility = None
+    if ctx.config.feasibility:
+        checked = {s: src.lam[s] for s in checked_sources(ctx) if s in src.lam}
+        feasibility = check_batch(ctx, x, checked, res.tau)
+    jv, acc = constraint_consistency(fd.J_c, fd.Jdot_v, batch.v, qdd)
+    residual = batch.tau - res.tau if batch.qdd_des is None and batch.tau is not None else None
     jumps: Jumps | None = None
     events: list[JumpEvent] = []
     if continuity is not None:
         set_hash = [hash(s) for s in sets.unique]
         jumps, events = continuity.step(batch.t_ns, [set_hash[i] for i in sets.set_of], fd.J_c, res, dec)
     return FrameResult(t_ns=batch.t_ns.astype(np.int64), **_numerics(ctx, batch, sets, res, fd.J_c),
-                       Jv_norm_mps=jv, constraint_acc_mps2=acc, tau_id_Nm=res.tau, forces_N=forces,
-                       force_error_N=errors, jumps=jumps, jump_events=events)
+                       Jv_norm_mps=jv, constraint_acc_mps2=acc, tau_id_Nm=res.tau, forces_N=src.forces,
+                       force_error_N=src.errors, jumps=jumps, jump_events=events, moments_Nm=src.moments,
+                       tau_residual_Nm=residual, feasibility=feasibility, extras=x.extras, estimator_s=src.seconds)

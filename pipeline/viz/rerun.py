@@ -23,9 +23,13 @@ Entity paths (``<robot>`` is the URDF ``<robot name>``)::
     /events                         TextLog at each event's t_ns
     /torques/<joint>                Scalars, series tau_id (recomputed ID), tau_ff (logged), tau (applied)
     /forces/<foot>/<axis>           Scalars, one series per source in truth, pred, est, eq6
+    /moments/<foot>/<axis>          Scalars, the same sources, at 6-D foot frames (feet whose contact is their frame)
     /force_error/<source>           Scalars
     /numerics/<name>                Scalars (rank_J, rank_A, cond_A, residual_eq15, underactuated, ...)
     /jumps/<name>                   Scalars (jump_Q_raw, jump_Q_canonical, jump_P, jump_tau_Nm, jump_lambda_N)
+    /feasibility/margin_<check>_<unit>  Scalars, one series per checked source (unilateral N, cone N, cop m)
+    /feasibility/tau_limit_ratio, /feasibility/v_limit_ratio   Scalars, worst |x| / limit over the joints
+    /feasibility/violations         SeriesPoints (red markers at 1) where a check fails, one series per check
 
 Every time series is sent in bulk with ``send_columns`` (one call per entity) and named by a static
 ``SeriesLines``. ``cond_A`` is +inf when A is singular: it is written as NaN (a gap in the plot; ``rank_A``
@@ -41,7 +45,6 @@ import subprocess
 import sys
 import tempfile
 import warnings
-import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -57,6 +60,7 @@ from ..io.files import part_path, publish
 from ..io.schema import BASE_POSITION, BASE_QUATERNION_XYZW, WORLD_FRAME, EventKind, LogHeader
 from ..io.source import FrameBatch, LogContext
 from ..replay.result import FrameResult
+from ..robot.urdf import strip_mesh_files
 from .series import (
     FORCE_AXES,
     FORCE_SOURCES,
@@ -106,26 +110,13 @@ _EVENT_LEVELS = {
 # ---------------------------------------------------------------------------------------------
 def urdf_without_files(urdf_xml: str) -> tuple[str, list[str]]:
     """The URDF with every element that names a file removed (``<visual>``/``<collision>`` with a ``<mesh>``,
-    ``<texture>``), and the file names removed.
+    ``<texture>``), and the file names removed (:func:`pipeline.robot.urdf.strip_mesh_files`).
 
     A log's URDF is untrusted: Rerun's URDF loader reads mesh files by their path (absolute, ``../``,
     ``package://``), which would let a log make the replay read any file and copy it into the recording.
     Boxes, cylinders and spheres (all the bundled robots use) are kept.
     """
-    try:
-        root = ET.fromstring(urdf_xml)
-    except ET.ParseError as err:
-        raise ModelError(f"URDF is not valid XML: {err}") from err
-    removed: list[str] = []
-    for parent in list(root.iter()):
-        for child in list(parent):
-            named = [el.get("filename", "") for el in child.iter() if el.tag in ("mesh", "texture")]
-            if child.tag in ("visual", "collision", "texture") and (named or child.tag == "texture"):
-                removed += named or [child.get("filename", "")]
-                parent.remove(child)
-    if not removed:
-        return urdf_xml, []
-    return ET.tostring(root, encoding="unicode"), removed
+    return strip_mesh_files(urdf_xml)
 
 
 def _output_path(path: str | os.PathLike[str]) -> Path:
@@ -232,8 +223,10 @@ def _blueprint(robot: str, series: Sequence[Series], arrows: bool) -> rrb.Bluepr
     for group, title in (
         ("torques", "torques (N m)"),
         ("forces", "contact forces (N)"),
+        ("moments", "contact moments at the foot frames (N m)"),
         ("numerics", "numerics"),
         ("jumps", "jumps"),
+        ("feasibility", "feasibility"),
     ):
         views = [
             rrb.TimeSeriesView(name=s.entity.removeprefix(f"/{group}/"), origin=s.entity)
@@ -263,10 +256,11 @@ def _send_static(rec: rr.RecordingStream, tree: rr.urdf.UrdfTree, header: LogCon
             rec.log(CONTACT_ARROWS_ENTITY, rr.CoordinateFrame(WORLD_FRAME), static=True, strict=True)
     for s in series:
         with _rerun(f"send {s.entity}"):
+            style = rr.SeriesPoints if s.points else rr.SeriesLines
             if s.colors is None:
-                lines = rr.SeriesLines(names=list(s.names))
+                lines = style(names=list(s.names))
             else:
-                lines = rr.SeriesLines(names=list(s.names), colors=list(s.colors))
+                lines = style(names=list(s.names), colors=list(s.colors))
             rec.log(s.entity, lines, static=True, strict=True)
 
 
