@@ -91,3 +91,50 @@ def test_wall_friction_viscous_slope_is_capped():
         penalty.terrain_contact(0, 0.449, 0.0, 0.01, 0.0, 0.0, 0.0, k, b, mu)  # outside, then in through -x
         _, wall = penalty.terrain_contact(0, 0.452, 0.0, 0.01, 0.0, 0.0, vz, k, b, mu)
         np.testing.assert_allclose(wall, (-fn, 0.0, expected), rtol=1e-12)
+
+
+FOOT_MASS_KG = 0.026  # the quadruped foot's least effective mass (test_lightest_point_mass_...)
+PUSH_N = 3.0  # pressing the point into the wall
+GRAVITY = 9.81
+
+
+def _slide_down_a_wall(cap_Ns_per_m: float, dt_s: float, steps: int) -> np.ndarray:
+    """A free point of mass ``FOOT_MASS_KG`` pushed 3 N into a box's -x side wall (entered through it, 1 cm
+    above the ground), under gravity, integrated as DART does (semi-implicit Euler, the ground's forces
+    from the state before each step); its vertical velocity after each step (m/s)."""
+    box = Box(x=0.5, y=0.0, size_x=0.1, size_y=0.1, height=0.03)
+    penalty = PenaltyGround(GroundParams.for_robot(2.56, 4), Terrain((box,)), 1, max_wall_viscous_Ns_per_m=cap_Ns_per_m)
+    p, v = np.array([0.449, 0.0, 0.01]), np.zeros(3)
+    penalty.reset([p.tolist()])
+    penalty.forces([p.tolist()], [v.tolist()])  # outside the footprint
+    p[0] = 0.451  # 1 mm behind the face: it came through the wall
+    external_N = np.array([PUSH_N, 0.0, -FOOT_MASS_KG * GRAVITY])
+    vz = []
+    for _ in range(steps):
+        (f,), _ = penalty.forces([p.tolist()], [v.tolist()])
+        v = v + dt_s * (np.asarray(f) + external_N) / FOOT_MASS_KG
+        p = p + dt_s * v
+        vz.append(v[2])
+    return np.array(vz)
+
+
+
+def test_uncapped_wall_friction_oscillates_at_the_step_rate_and_the_cap_creeps_smoothly():
+    """The rock board's chatter at its source. Pressed on a wall with f_n = 3 N, the regularised friction's
+    slope ``mu f_n / V_REG`` = 300 N s/m gives ``c dt / m`` = 5.8 at 0.5 ms, beyond the explicit step's
+    limit 2: the point's vertical velocity alternates every step (a period-2 limit cycle, +-3 cm/s,
+    while the physical creep is -m g / c = -0.85 mm/s: the same model integrated at 0.1 ms, where
+    ``c dt / m`` = 1.2, settles there). Capped at ``m / dt`` (``c dt / m`` = 1) it settles at the capped
+    creep ``-m g / c_max`` with no alternation."""
+    dt = 5e-4
+    uncapped = _slide_down_a_wall(np.inf, dt, 400)
+    d = np.diff(uncapped[-100:])
+    assert np.all(d[1:] * d[:-1] < 0)  # every step reverses the acceleration: period 2
+    assert np.ptp(uncapped[-100:]) > 0.03
+    fine = _slide_down_a_wall(np.inf, 1e-4, 2000)
+    creep = -FOOT_MASS_KG * GRAVITY / (1.0 * PUSH_N / PenaltyGround.WALL_V_REG_MPS)  # mu = 1
+    np.testing.assert_allclose(fine[-10:], creep, rtol=1e-6)
+    c_max = FOOT_MASS_KG / dt
+    capped = _slide_down_a_wall(c_max, dt, 400)
+    np.testing.assert_allclose(capped[-100:], -FOOT_MASS_KG * GRAVITY / c_max, rtol=1e-6)
+    assert np.all(np.diff(capped) <= 1e-12)  # monotone from rest: no step-rate oscillation
