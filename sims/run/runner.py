@@ -27,13 +27,16 @@ from pipeline.errors import InputError
 from ..control.controller import Controller, ControllerConfig, ControlOutput, Reference
 from ..control.gains import Gains
 from ..control.motions import Motion
+from ..control.reflexes import TerrainReflexes
 from ..plant.plant import Plant
-from ..scenarios.scenario import CONTROL_DT_NS, SIM_DT_NS, Scenario
+from ..plant.sensors import FootLoadSensors
+from ..scenarios.scenario import CONTROL_DT_NS, Scenario
 from .events import ContactEventCriteria, ContactMonitor
 from .signals import StopSignals
 from .sinks import McapSink, Sink
 
 ENFORCE_LIMITS = True
+SENSOR_STREAM = 0x5E45  # the foot sensors' noise: numpy.random.default_rng((seed, SENSOR_STREAM))
 
 __all__ = ["RunResult", "Setup", "controller_config", "initial_state", "prepare", "record", "simulate"]
 
@@ -74,7 +77,8 @@ def controller_config(scenario: Scenario, controller: str, spec: RobotSpec, q0: 
         weights = model.joint_vector(scenario.weights, default=1.0)
     mode = "pd" if controller == "pd" else "pdff"
     return ControllerConfig(mode=mode, gains=gains, weights=weights, contact_mode=scenario.contact_mode,
-                            mass_scale=mass_scale, balance=scenario.balance, control_dt=CONTROL_DT_NS * 1e-9)
+                            mass_scale=mass_scale, balance=scenario.balance, control_dt=CONTROL_DT_NS * 1e-9,
+                            drift_velocity=scenario.drift_velocity)
 
 
 def initial_state(spec: RobotSpec, ref: Reference, sink_m: float) -> np.ndarray:
@@ -108,6 +112,8 @@ class Setup:
     duration_s: float
     contact_names: list[str]
     header: LogHeader
+    sensors: FootLoadSensors | None = None  # the foot load cells (scenario.foot_sensing)
+    reflexes: TerrainReflexes | None = None  # the stance set from sensed contact (scenario.reflexes)
 
 
 def prepare(
@@ -132,9 +138,13 @@ def prepare(
     config = controller_config(scenario, controller, spec, q0, mass_scale, gain_scale)
     ctrl = Controller(spec, config)
     ground = scenario.ground(plant_model.total_mass_kg, len(spec.contact_points), ground_model)
-    plant = Plant(spec, plant_model, ground, sim_dt=SIM_DT_NS * 1e-9, terrain=scenario.build_terrain(),
+    plant = Plant(spec, plant_model, ground, sim_dt=scenario.sim_dt_ns * 1e-9, terrain=scenario.build_terrain(),
                   enforce_joint_limits=ENFORCE_LIMITS)
     plant.reset(q0)
+    sensors = None if scenario.foot_sensing is None else FootLoadSensors(spec, plant, scenario.foot_sensing,
+                                                                          (scenario.seed, SENSOR_STREAM))
+    reflexes = None if scenario.reflexes is None else TerrainReflexes(spec, ctrl.model, scenario.reflexes,
+                                                                      motion.stance_at, control_dt)
     contact_names = spec.stance_contacts(list(spec.feet), scenario.contact_mode)  # the log's contact_active order
     joint_names = plant_model.joint_names
     params = {
@@ -147,6 +157,7 @@ def prepare(
             "gains": config.gains.to_json(joint_names),
             "weights": None if config.weights is None else dict(zip(joint_names, config.weights.tolist(), strict=True)),
             "contact_mode": config.contact_mode,
+            "drift_velocity": config.drift_velocity,
             "model_mass_scale": mass_scale,
             "gain_scale": gain_scale,
             "balance": None if config.balance is None else {"kp": config.balance.kp, "kd": config.balance.kd},
@@ -163,10 +174,11 @@ def prepare(
         controller=controller,
         seed=scenario.seed,
         control_dt_ns=CONTROL_DT_NS,
-        sim_dt_ns=SIM_DT_NS,
+        sim_dt_ns=scenario.sim_dt_ns,
         parameters=params,
     )
-    return Setup(scenario, controller, spec, plant, ctrl, motion, q0, duration, contact_names, header)
+    return Setup(scenario, controller, spec, plant, ctrl, motion, q0, duration, contact_names, header, sensors,
+                 reflexes)
 
 
 class _Loop:
@@ -200,6 +212,10 @@ class _Loop:
     def control(self, t_ns: int, q: np.ndarray, v: np.ndarray) -> tuple[Reference, ControlOutput]:
         """The controller at this frame (a contact switch event when the motion's stance changes), to the sink."""
         ref = self.setup.motion(t_ns * 1e-9)
+        if self.setup.reflexes is not None and self.setup.sensors is not None:
+            ref, reflex_events = self.setup.reflexes(t_ns * 1e-9, q, ref, self.setup.sensors.read())
+            for kind, detail in reflex_events:
+                self.event(t_ns, kind, detail)
         if ref.stance != self.last_stance:
             if self.last_stance is not None:
                 self.event(t_ns, "contact_switch", {"from": list(self.last_stance), "to": list(ref.stance)})
@@ -233,8 +249,9 @@ class _Loop:
         t = t_ns * 1e-9
         forces = plant.joint_forces(out.tau)  # DART's generalized forces, the same for every step of the frame
         stance_at = self.setup.motion.stance_at
-        for s in range(CONTROL_DT_NS // SIM_DT_NS):
-            self.push(t_ns + s * SIM_DT_NS, t + s * SIM_DT_NS * 1e-9)
+        sim_dt_ns = self.setup.scenario.sim_dt_ns
+        for s in range(CONTROL_DT_NS // sim_dt_ns):
+            self.push(t_ns + s * sim_dt_ns, t + s * sim_dt_ns * 1e-9)
             plant.step_forces(forces)
             if s == 0:
                 self.sink.truth(t_ns, *plant.truth())
