@@ -10,8 +10,11 @@ writer, reader, sources), :mod:`.replay` (steps, columns, summary, sinks, run), 
 
 from .dynamics import (
     DEFAULT_RANK_RTOL,
+    BoundedResult,
     ContactDecomposition,
+    ForceLimits,
     InverseDynamicsResult,
+    bounded_inverse_dynamics,
     canonical_qr,
     constrained_contact_forces,
     contact_decomposition,
@@ -20,7 +23,9 @@ from .dynamics import (
     force_feedback_id_from_previous,
     householder_qr,
     inverse_dynamics,
+    point_cone_rows,
     projector,
+    wrench_cone_rows,
 )
 from .errors import (
     DegenerateContactsError,
@@ -34,17 +39,30 @@ from .errors import (
     UnknownNameError,
 )
 from .io import ControlBatch, LogHeader, LogReader, LogWriter, TruthBatch, open_log
-from .robot import Contact, FrameDynamics, RobotModel, RobotSpec
+from .robot import (
+    BodyInertia,
+    Contact,
+    FrameDynamics,
+    RobotModel,
+    RobotProfile,
+    RobotSpec,
+    body_inertias,
+    inertias_from_json,
+    inertias_to_json,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
     "DEFAULT_RANK_RTOL",
+    "BodyInertia",
+    "BoundedResult",
     "Contact",
     "ContactDecomposition",
     "ControlBatch",
     "DegenerateContactsError",
     "FbidError",
+    "ForceLimits",
     "FrameDynamics",
     "InputError",
     "InverseDynamicsResult",
@@ -57,10 +75,13 @@ __all__ = [
     "ModelMismatchError",
     "OutputExistsError",
     "RobotModel",
+    "RobotProfile",
     "RobotSpec",
     "TruthBatch",
     "UnknownNameError",
     "__version__",
+    "body_inertias",
+    "bounded_inverse_dynamics",
     "canonical_qr",
     "constrained_contact_forces",
     "contact_decomposition",
@@ -68,7 +89,11 @@ __all__ = [
     "force_feedback_id",
     "force_feedback_id_from_previous",
     "householder_qr",
+    "inertias_from_json",
+    "inertias_to_json",
     "inverse_dynamics",
     "open_log",
+    "point_cone_rows",
     "projector",
+    "wrench_cone_rows",
 ]

@@ -1,8 +1,9 @@
 """``fbid-sim``: list the scenarios, run one, or record them all to MCAP logs.
 
     fbid-sim list
-    fbid-sim run SCENARIO --controller pdff [--duration S] [--out PATH] [--force] ...
-    fbid-sim record [SCENARIO ...] [--out-dir logs] [--force | --skip-existing]
+    fbid-sim run SCENARIO --controller pdff [--duration S] [--out PATH] [--force] [--plant ideal|realistic]
+                 [--realism EFFECT.FIELD=VALUE ...] [--seed N] ...
+    fbid-sim record [SCENARIO ...] [--out-dir logs] [--force | --skip-existing] [--plant ...] ...
 
 Errors are one line on stderr with a non-zero exit code: 2 bad arguments or input (an existing log
 without --force included), 3 robot model, 4 log format, 5 the log cannot be written (directory
@@ -21,8 +22,9 @@ from pathlib import Path
 from pipeline.cli.common import EXIT_INTERRUPTED, guarded_main, one_line_errors, progress_bar
 from pipeline.errors import OutputError
 
+from .plant.realism import PROFILE_NAMES, parse_overrides
 from .run import RunResult, StopSignals, prepare, record
-from .scenarios import SCENARIOS, get_scenario
+from .scenarios import SCENARIOS, SEEDED_VARIATION, Scenario, get_scenario
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -40,6 +42,18 @@ def _parser() -> argparse.ArgumentParser:
                         help="model error: the controller's link masses times F (the plant keeps the true ones)")
         sp.add_argument("--gain-scale", type=float, default=1.0, metavar="F",
                         help="multiply the PD stiffness by F (damping by sqrt F)")
+        sp.add_argument("--plant", choices=PROFILE_NAMES, default="ideal",
+                        help="the plant's realism profile (sims.plant.realism): ideal (default: the controller's "
+                             "model exactly) or realistic (torque saturation, friction, delay, bandwidth, sensor "
+                             "noise, noisy base state, seeded model error)")
+        sp.add_argument("--realism", action="append", default=[], metavar="EFFECT.FIELD=VALUE",
+                        help="override one value of the profile, e.g. actuator.delay_s=0.004 or "
+                             "model_error.mass_fraction=0 (repeatable; effects: actuator, friction, sensors, base, "
+                             "model_error)")
+        sp.add_argument("--seed", type=int, default=None, metavar="N",
+                        help="one member of the evaluation's distribution: seed N draws the terrain, the physical "
+                             "variation (initial posture, a few mm / mrad) and, with --plant realistic, the sensor "
+                             "noise and model error; without it the scenario's nominal run (seed 0, no variation)")
         sp.add_argument("--force", action="store_true", help="overwrite an existing log")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -66,8 +80,16 @@ def _summary(r: RunResult, path: Path) -> str:
             f"{switches} contact switches, {pushes} pushes, {r.realtime_factor:.1f}x real time")
 
 
+def _scenario(name: str, args: argparse.Namespace) -> Scenario:
+    """The scenario with the command line's plant profile, overrides and seed."""
+    sc = get_scenario(name).with_plant(args.plant, parse_overrides(args.realism))
+    if args.seed is not None:
+        sc = sc.with_overrides(seed=args.seed, variation=SEEDED_VARIATION)
+    return sc
+
+
 def _run_one(scenario: str, controller: str, path: Path, args: argparse.Namespace, stop: StopSignals) -> RunResult:
-    sc = get_scenario(scenario)
+    sc = _scenario(scenario, args)
     setup = prepare(sc, controller, duration_s=args.duration, ground_model=args.ground,
                     mass_scale=args.model_mass_scale, gain_scale=args.gain_scale)
     if stop.signal is not None:
@@ -116,7 +138,7 @@ def _record_all(args: argparse.Namespace, stop: StopSignals) -> int:
     """``fbid-sim record``: every controller of the named (default: all) scenarios into ``--out-dir``."""
     names = args.scenarios or list(SCENARIOS)
     for name in names:
-        get_scenario(name)  # fail on a typo before running anything
+        _scenario(name, args)  # fail on a typo (a scenario, a realism override) before running anything
     try:
         args.out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as err:

@@ -5,10 +5,12 @@
 - :mod:`.grouped`: the certified grouped fast path of batched calls;
 - :mod:`.canonical`: the paper's QR with ``diag(R) > 0``, the raw Householder QR, the canonical basis;
 - :mod:`.baselines`: the eq 6/8 contact-force-feedback baseline;
+- :mod:`.bounded`: eq 15 within torque bounds and contact-force limits (a small QP where eq 15 is not);
 - :mod:`.checks`: continuity of ``Q``, ``P``, ``tau``, ``lambda`` between frames, constraint consistency.
 """
 
 from .baselines import constrained_contact_forces, force_feedback_id, force_feedback_id_from_previous
+from .bounded import BoundedResult, ForceLimits, bounded_inverse_dynamics, point_cone_rows, wrench_cone_rows
 from .canonical import canonical_basis, canonical_qr, householder_q, householder_qr
 from .checks import JUMP_CLASSES, JumpThresholds, classify_jumps, constraint_consistency, frame_jumps
 from .decomposition import InverseDynamicsResult, contact_forces, inverse_dynamics
@@ -18,10 +20,13 @@ from .svd import DEFAULT_RANK_RTOL, ContactDecomposition, contact_decomposition,
 __all__ = [
     "DEFAULT_RANK_RTOL",
     "JUMP_CLASSES",
+    "BoundedResult",
     "ContactDecomposition",
     "ContactFactorization",
+    "ForceLimits",
     "InverseDynamicsResult",
     "JumpThresholds",
+    "bounded_inverse_dynamics",
     "canonical_basis",
     "canonical_qr",
     "classify_jumps",
@@ -37,5 +42,7 @@ __all__ = [
     "householder_q",
     "householder_qr",
     "inverse_dynamics",
+    "point_cone_rows",
     "projector",
+    "wrench_cone_rows",
 ]

@@ -8,8 +8,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import LogFormatError, MissingChannelError, ModelMismatchError
+from ..errors import LogFormatError, MissingChannelError, ModelError, ModelMismatchError, UnknownNameError
 from ..io.source import LogContext
+from ..robot.inertias import inertias_from_json
 from ..robot.model import RobotModel
 from ..robot.profile import RobotProfile
 from .config import ReplayConfig
@@ -29,12 +30,23 @@ def _logged_weights(log: LogContext) -> Mapping[str, float]:
 
 
 def replay_model(log: LogContext, config: ReplayConfig) -> tuple[RobotModel, np.ndarray | None, float]:
-    """The Pinocchio model, eq-16 weights (model joint order) and mass scale a replay uses."""
+    """The Pinocchio model, eq-16 weights (model joint order) and mass scale a replay uses: the log controller's
+    model (its mass scale and per-body parameters, ``model_body_inertias``), or the URDF's with masses x
+    ``config.model_mass_scale`` when that is given."""
     scale = config.model_mass_scale
+    bodies = None
     if scale is None:
         logged = log.controller_parameters.get("model_mass_scale", 1.0)
         scale = float(logged) if isinstance(logged, int | float) and logged > 0 else 1.0
-    model = log.robot.model(mass_scale=scale)
+        if (logged_bodies := log.controller_parameters.get("model_body_inertias")) is not None:
+            try:
+                bodies = inertias_from_json(logged_bodies, f"{log.source}: parameters controller.model_body_inertias")
+            except ModelError as err:
+                raise LogFormatError(str(err)) from err
+    try:
+        model = log.robot.model(mass_scale=scale, body_inertias=bodies)
+    except UnknownNameError as err:
+        raise LogFormatError(f"{log.source}: parameters controller.model_body_inertias: {err}") from err
     if tuple(model.joint_names) != tuple(log.joint_names):
         raise ModelMismatchError(
             f"log joint order {list(log.joint_names)} differs from the model's {list(model.joint_names)}"

@@ -22,6 +22,29 @@ __all__ = ["ReplayEnd", "SummaryAccumulator", "format_summary", "json_default"]
 
 #: The jump quantities reported as the largest jump with unchanged contacts (summary key -> Jumps attribute).
 _SAME_CONTACTS = {"Q_raw": "Q_raw", "Q_canonical": "Q_canonical", "P": "P", "tau_Nm": "tau_Nm"}
+#: |tau_id - tau_ff| above this (N m) is kept per frame until the end, to be split by the log's ``id_limited``
+#: episodes (frames where the controller left eq 15 to stay within its limits, pipeline.bounded_inverse_dynamics)
+_FF_TRACK_NM = 1e-6
+
+
+def _limited_intervals(events: list[Event], dt_ns: int | None) -> list[tuple[int, int]]:
+    """``[start, end)`` stamps (ns) of the log's ``id_limited_start`` / ``id_limited_end`` episodes (the end from
+    the episode's ``duration_s`` when the log gives it: an episode closed at the run's end includes its last
+    frame; an episode never closed, a truncated log's, lasts to its end)."""
+    out, start = [], None
+    for e in events:
+        if e.kind == "id_limited_start":
+            start = e.t_ns
+        elif e.kind == "id_limited_end" and start is not None:
+            duration = e.detail.get("duration_s")
+            end = e.t_ns
+            if dt_ns and isinstance(duration, int | float) and math.isfinite(duration):
+                end = start + round(duration * 1e9 / dt_ns) * dt_ns
+            out.append((start, end))
+            start = None
+    if start is not None:
+        out.append((start, 2**62))
+    return out
 
 
 @dataclass(frozen=True)
@@ -47,7 +70,8 @@ class SummaryAccumulator:
         self.frames = 0
         self.t_first: int | None = None
         self.t_last: int | None = None
-        self.max_ff_error = 0.0
+        self.max_ff_error = 0.0  # over the frames with |tau_id - tau_ff| <= _FF_TRACK_NM
+        self._ff_large: list[tuple[np.ndarray, np.ndarray]] = []  # (t_ns, error) of the others
         self.sq: dict[str, float] = {}
         self.cnt: dict[str, int] = {}
         self.max: dict[str, float] = {}
@@ -71,7 +95,11 @@ class SummaryAccumulator:
             self.t_first = int(r.t_ns[0]) if self.t_first is None else self.t_first
             self.t_last = int(r.t_ns[-1])
         if self.ctx.log.has_feedforward:
-            self.max_ff_error = max(self.max_ff_error, float(np.nanmax(r.tau_ff_error_Nm, initial=0.0)))
+            err = np.nan_to_num(r.tau_ff_error_Nm, nan=0.0)
+            large = err > _FF_TRACK_NM
+            self.max_ff_error = max(self.max_ff_error, float(np.max(err[~large], initial=0.0)))
+            if large.any():
+                self._ff_large.append((r.t_ns[large], err[large]))
         for source, err in r.force_error_N.items():
             self._acc(f"f_err_{source}", err)
         self._acc("Jv_norm_mps", r.Jv_norm_mps)
@@ -100,6 +128,25 @@ class SummaryAccumulator:
         c = self.cnt.get(key, 0)
         return math.sqrt(self.sq[key] / c) if c else None
 
+    def _feedforward(self, end: ReplayEnd) -> tuple[float | None, dict[str, Any] | None]:
+        """``tau_ff_max_error_Nm`` over the frames where the log's controller used eq 15, and the frames where it
+        left eq 15 to stay within its limits (the log's ``id_limited`` episodes): their count and the largest
+        ``|tau_id - tau_ff|`` there (how far the limits moved the feedforward from eq 15)."""
+        if not self.ctx.log.has_feedforward:
+            return None, None
+        dt = self.ctx.log.control_dt_ns
+        intervals = _limited_intervals(end.log_events, dt)
+        worst, limited_max = self.max_ff_error, 0.0
+        for t, err in self._ff_large:
+            inside = np.zeros(t.shape, dtype=bool)
+            for a, b in intervals:
+                inside |= (t >= a) & (t < b)
+            worst = max(worst, float(np.max(err[~inside], initial=0.0)))
+            limited_max = max(limited_max, float(np.max(err[inside], initial=0.0)))
+        last = self.t_last if self.t_last is not None else 0
+        frames = sum(round((min(b, last + dt) - a) / dt) for a, b in intervals) if dt else None
+        return worst, {"episodes": len(intervals), "frames": frames, "max_difference_Nm": limited_max}
+
     def summary(self, end: ReplayEnd) -> dict[str, Any]:
         """The summary dict (stable keys; see the README's Replay section)."""
         wall = time.perf_counter() - self.t0
@@ -109,6 +156,7 @@ class SummaryAccumulator:
         counts: dict[str, int] = {}
         for event in end.log_events:
             counts[event.kind] = counts.get(event.kind, 0) + 1
+        ff_error, ff_limited = self._feedforward(end)
         return {
             "log": log.source, "robot": log.robot_name, "scenario": log.scenario, "controller": log.controller,
             "frames": self.frames,
@@ -120,7 +168,8 @@ class SummaryAccumulator:
                 "wall_s": wall,
                 "frames_per_s": self.frames / wall if wall > 0 else None,
             },
-            "tau_ff_max_error_Nm": self.max_ff_error if log.has_feedforward else None,
+            "tau_ff_max_error_Nm": ff_error,
+            "tau_ff_limited": ff_limited,
             "contact_force_error_rms_N": {src: self.rms(f"f_err_{src}") for src in ESTIMATORS},
             "contact_force_error_max_N": {src: self.max.get(f"f_err_{src}") for src in ESTIMATORS},
             "contact_velocity_rms_mps": self.rms("Jv_norm_mps"),

@@ -39,6 +39,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError, ModelError, UnknownNameError
+from .inertias import BodyInertia, apply_body_inertias
 
 __all__ = ["Contact", "FrameDynamics", "RobotModel"]
 
@@ -113,6 +114,17 @@ def _check_mass_matrix(model: pin.Model) -> None:
         raise ModelError(f"URDF gives a singular mass matrix: {which}; every joint must move some mass") from None
 
 
+def _model_error(model: pin.Model, mass_scale: float, body_inertias: Mapping[str, BodyInertia] | None) -> None:
+    """Every body's mass and rotational inertia x ``mass_scale`` (centres of mass kept), then the named bodies'
+    parameters replaced by ``body_inertias`` (in place)."""
+    if mass_scale != 1.0:
+        for i in range(1, model.njoints):
+            b = model.inertias[i]
+            model.inertias[i] = pin.Inertia(b.mass * mass_scale, b.lever.copy(), b.inertia * mass_scale)
+    if body_inertias:
+        apply_body_inertias(model, body_inertias)
+
+
 @contextlib.contextmanager
 def _parser_messages() -> Iterator[list[str]]:
     """Collect what the C++ URDF parser (urdfdom) writes to stderr (file descriptor 2) while the block runs:
@@ -157,11 +169,14 @@ class RobotModel:
         contacts: Iterable[Contact] = (),
         *,
         mass_scale: float = 1.0,
+        body_inertias: Mapping[str, BodyInertia] | None = None,
     ) -> RobotModel:
         """Build the model from a URDF string or file path, with a free-flyer root.
 
         ``mass_scale`` multiplies every link's mass and rotational inertia (centres of mass kept):
-        a model error for studying mismatch between controller and plant.
+        a model error for studying mismatch between controller and plant. ``body_inertias`` then
+        replaces the named bodies' parameters (:mod:`pipeline.robot.inertias`: a controller's
+        per-body model error, as its log records it).
         """
         if isinstance(urdf, Path) or (isinstance(urdf, str) and "<robot" not in urdf):
             path = Path(urdf)
@@ -193,12 +208,7 @@ class RobotModel:
                     f"joint {model.names[jid]!r} ({model.joints[jid].shortname()}) is not supported: "
                     "only revolute and prismatic joints (nq = nv = 1)"
                 )
-        if mass_scale != 1.0:
-            for i in range(1, model.njoints):
-                inertia = model.inertias[i]
-                model.inertias[i] = pin.Inertia(
-                    inertia.mass * mass_scale, inertia.lever.copy(), inertia.inertia * mass_scale
-                )
+        _model_error(model, mass_scale, body_inertias)
         _check_mass_matrix(model)
         self = cls(model=model, contacts={}, urdf=xml, mass_scale=mass_scale)
         for c in contacts:
@@ -463,6 +473,17 @@ class RobotModel:
         q, _ = self.check_state(q)
         pin.framesForwardKinematics(self.model, self._data, q)
         return np.array([self._data.oMf[self._frame_ids[self._contact(n).name]].translation for n in names])
+
+    def contact_placements(self, names: Sequence[str], q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(R (k, 3, 3), p (k, 3))``: world rotation and position of the contacts ``names`` at ``q`` (None: at
+        the configuration of the last :meth:`frame_dynamics` call, without recomputing the kinematics)."""
+        if q is not None:
+            q, _ = self.check_state(q)
+            pin.framesForwardKinematics(self.model, self._data, q)
+        oMf = self._data.oMf
+        fids = [self._frame_ids[self._contact(n).name] for n in names]
+        return (np.array([oMf[f].rotation for f in fids]).reshape(-1, 3, 3),
+                np.array([oMf[f].translation for f in fids]).reshape(-1, 3))
 
     def integrate(self, q: np.ndarray, v_dt: np.ndarray) -> np.ndarray:
         """``q (+) v_dt`` on the configuration manifold (quaternion base)."""

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ModelError, UnknownNameError
+from .inertias import BodyInertia
 from .model import Contact, RobotModel
 
 __all__ = ["RobotSpec"]
@@ -128,9 +129,11 @@ class RobotSpec:
     def all_contacts(self) -> tuple[Contact, ...]:
         return self.contact_points + tuple(self.foot_frames.values())
 
-    def model(self, mass_scale: float = 1.0) -> RobotModel:
-        """The Pinocchio model with every contact point and foot frame registered."""
-        return RobotModel.from_urdf(self.urdf_xml, self.all_contacts, mass_scale=mass_scale)
+    def model(self, mass_scale: float = 1.0, body_inertias: Mapping[str, BodyInertia] | None = None) -> RobotModel:
+        """The Pinocchio model with every contact point and foot frame registered (``mass_scale``,
+        ``body_inertias``: a model error, see :meth:`RobotModel.from_urdf`)."""
+        return RobotModel.from_urdf(self.urdf_xml, self.all_contacts, mass_scale=mass_scale,
+                                    body_inertias=body_inertias)
 
     def stance_contacts(self, feet: Iterable[str], mode: str | None = None) -> list[str]:
         """Contact names of a stance: the points of each foot, or its 6-D frame (``mode='6d'``)."""

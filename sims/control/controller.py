@@ -12,7 +12,12 @@ data): the stance set comes from the motion, the gains from the robot's inertia.
 - eq 19-20 (balance): a base x-y task ``xdd = xdd_d + Kp_x (x_d - x) + Kd_x (xd_d - xd)`` with
   ``J_C`` stacked on the task Jacobian, the desired posture acceleration in the null space:
   ``qdd = qdd_ref + J_aug^+ (b_aug - J_aug qdd_ref)``; optionally the base orientation (held upright)
-  as three more task rows (:class:`BalanceGains`). The PD tracks the plan (``q_des``, ``qd_des``).
+  as three more task rows (:class:`BalanceGains`). The PD tracks the plan (``q_des``, ``qd_des``);
+- within limits (``ControllerConfig.limits``, :mod:`.limits`): the feedforward is eq 15 where eq 15 plus the
+  feedback is within the joints' torque limits and the eq-17 forces within the contact-force limits, else
+  :func:`pipeline.bounded_inverse_dynamics` redistributes it among the joints (``ControlOutput.id_status``); the
+  command ``tau_ff + tau_fb`` is then within the torque limits in every frame. PD only is not limited (its
+  command is clamped by the actuators, :class:`~sims.plant.actuators.ActuatorModel`).
 """
 
 from __future__ import annotations
@@ -23,10 +28,11 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from pipeline import RobotSpec, inverse_dynamics
+from pipeline import BodyInertia, RobotProfile, RobotSpec, bounded_inverse_dynamics, inverse_dynamics
 from pipeline.errors import InputError
 
 from .gains import BalanceGains, Gains
+from .limits import ContactForceLimits, ControlLimits
 
 __all__ = ["CONTROLLERS", "ControlOutput", "Controller", "ControllerConfig", "Reference"]
 
@@ -51,6 +57,7 @@ class ControlOutput(NamedTuple):
     contacts: tuple[str, ...]  # contact names used by the ID (points or foot frames)
     contact_forces: np.ndarray  # (m,) eq-17 prediction for those contacts
     reference: Reference  # what the PD tracked (the motion's, or the integrated eq 19-20 reference)
+    id_status: str = "eq15"  # pipeline.bounded_inverse_dynamics' status ("eq15": the feedforward is eq 15's)
 
 
 @dataclass(frozen=True)
@@ -60,6 +67,8 @@ class ControllerConfig:
     weights: np.ndarray | None = None  # eq 16 joint weights (small = spared), model joint order
     contact_mode: str = "6d"  # "6d" foot frames or "point" sole corners
     mass_scale: float = 1.0  # model error: the controller's link masses x this
+    body_inertias: dict[str, BodyInertia] | None = None  # model error: per-body parameters (pipeline.robot.inertias)
+    limits: ControlLimits | None = None  # torque and contact-force limits of the feedforward (None: eq 15 as is)
     balance: BalanceGains | None = None
     control_dt: float = 0.002
     # balance only: the PD reference integrated from qdd_d and pulled to the plan with this time constant
@@ -80,8 +89,11 @@ class Controller:
     def __init__(self, spec: RobotSpec, config: ControllerConfig) -> None:
         self.spec = spec
         self.config = config
-        self.model = spec.model(mass_scale=config.mass_scale)
+        self.model = spec.model(mass_scale=config.mass_scale, body_inertias=config.body_inertias)
         n = self.model.n_joints
+        self.force_limits = None
+        if config.limits is not None and config.limits.contact_limits:
+            self.force_limits = ContactForceLimits(RobotProfile.from_spec(spec, self.model), config.limits)
         if config.gains.kp.shape != (n,):
             raise InputError(f"gains have {config.gains.kp.shape[0]} entries, the robot has {n} joints")
         self._stance_cache: dict[tuple[str, ...], list[str]] = {}
@@ -143,11 +155,25 @@ class Controller:
         if self.config.mode == "pd" and not predict_forces:
             tau_ff = np.zeros_like(tau_fb)
             forces = np.full(fd.J_c.shape[0], np.nan)
+        elif self.config.mode == "pdff" and self.config.limits is not None:
+            return self._within_limits(fd, names, qdd, tau_fb, ref)
         else:
             res = inverse_dynamics(fd.M, fd.h, fd.J_c, qdd, self.config.weights)
             tau_ff = res.tau if self.config.mode == "pdff" else np.zeros_like(tau_fb)
             forces = res.contact_forces
         return ControlOutput(tau_ff + tau_fb, tau_ff, tau_fb, qdd, tuple(names), forces, ref)
+
+    def _within_limits(self, fd, names: list[str], qdd: np.ndarray, tau_fb: np.ndarray,
+                       ref: Reference) -> ControlOutput:
+        """The feedforward within the limits (:func:`pipeline.bounded_inverse_dynamics`): ``tau_ff + tau_fb`` in
+        ``+-effort`` and the eq-17 forces in the contact-force limits where possible."""
+        lim = self.config.limits
+        assert lim is not None
+        force_limits = None if self.force_limits is None else self.force_limits(self.model, names)
+        res = bounded_inverse_dynamics(fd.M, fd.h, fd.J_c, qdd, -lim.effort_Nm - tau_fb, lim.effort_Nm - tau_fb,
+                                       self.config.weights, force_limits)
+        return ControlOutput(res.tau + tau_fb, res.tau, tau_fb, qdd, tuple(names), res.contact_forces, ref,
+                             res.status)
 
     def _integrated_reference(self, ref: Reference, qdd: np.ndarray) -> Reference:
         """The PD reference for eq 19-20: the planned joints moved by the task's acceleration changes

@@ -128,6 +128,15 @@ class Plant:
             return None
         return self.map.state_to_pinocchio(self.skel.getPositions(), self.skel.getVelocities())
 
+    def set_joint_friction(self, coulomb_Nm: np.ndarray, viscous_Nms_per_rad: np.ndarray) -> None:
+        """Joint friction (model joint order): DART's Coulomb friction (a joint friction constraint in its LCP:
+        the joint sticks while the torque is below ``coulomb_Nm`` and slides against ``coulomb_Nm`` otherwise)
+        and joint damping ``viscous_Nms_per_rad`` (DART's implicit damping force ``-b qd``)."""
+        for name, c, b in zip(self.map.joint_names, coulomb_Nm, viscous_Nms_per_rad, strict=True):
+            joint = self.skel.getJoint(name)
+            joint.setCoulombFriction(0, float(c))
+            joint.setDampingCoefficient(0, float(b))
+
     def set_base_force(self, force_world: np.ndarray | Sequence[float]) -> None:
         """An external force on the base (root body origin), world frame, held until changed (N)."""
         self._ext_base_force = np.asarray(force_world, dtype=float).copy()

@@ -1,7 +1,8 @@
 """Contact events of a run from the controller's stance belief and the plant's ground truth: slips, stumbles.
 
 :class:`ContactMonitor` works for any robot (feet and their contact points by name); the runner calls
-it once per control frame with the ground-truth force and position of every contact point.
+it once per control frame with the ground-truth force and position of every contact point. :class:`Episodes` turns a
+per-frame condition (a joint's torque clamped, the controller leaving eq 15) into start and end events.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ContactEventCriteria", "ContactMonitor"]
+__all__ = ["ContactEventCriteria", "ContactMonitor", "Episodes"]
 
 
 @dataclass(frozen=True)
@@ -129,3 +130,37 @@ class _FootPhase:
         self.anchor: tuple[float, float] | None = None  # where the stance foot first touched (x, y)
         self.track: deque[tuple[float, float, float]] = deque()  # touching samples (t, x, y) of the last window
         self.airborne = False  # the swing foot has been off the ground
+
+
+class Episodes:
+    """Episodes of a per-key condition as ``<kind>_start`` / ``<kind>_end`` events (the torque clamp of each joint,
+    the controller's departures from eq 15): :meth:`update` once per control frame with which keys hold and a value
+    per key (its peak magnitude over the episode is reported at the end)."""
+
+    def __init__(self, kind: str, keys: Sequence[str], dt_s: float) -> None:
+        self.kind, self.keys, self.dt_s = kind, tuple(keys), dt_s
+        self._open: dict[int, dict[str, Any]] = {}
+
+    def update(self, active: Sequence[bool] | np.ndarray, values: Sequence[float] | np.ndarray,
+               start_detail: Mapping[int, Mapping[str, Any]] | None = None) -> list[tuple[str, dict[str, Any]]]:
+        """The events of this frame: a start for each key that begins to hold, an end for each that stops."""
+        out: list[tuple[str, dict[str, Any]]] = []
+        for i, key in enumerate(self.keys):
+            on = bool(active[i])
+            ep = self._open.get(i)
+            if on and ep is None:
+                self._open[i] = {"frames": 1, "peak": abs(float(values[i]))}
+                out.append((f"{self.kind}_start", {"name": key, "value": float(values[i]),
+                                                   **dict((start_detail or {}).get(i, {}))}))
+            elif on:
+                ep["frames"] += 1
+                ep["peak"] = max(ep["peak"], abs(float(values[i])))
+            elif ep is not None:
+                del self._open[i]
+                out.append((f"{self.kind}_end", {"name": key, "duration_s": ep["frames"] * self.dt_s,
+                                                 "peak": ep["peak"]}))
+        return out
+
+    def close(self) -> list[tuple[str, dict[str, Any]]]:
+        """End events of the episodes still open (the run's end)."""
+        return self.update([False] * len(self.keys), [0.0] * len(self.keys))

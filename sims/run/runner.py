@@ -1,11 +1,20 @@
 """Run a scenario: plant (1 kHz) + controller (500 Hz, zero-order hold) + motion, into a sink.
 
-Per control frame the sink gets the measured state, the desired motion, ``qdd_des``, the
-feedforward, feedback and applied torques and the controller's contact set; after the first
-simulation step of the frame it gets the ground-truth force at every contact point (the penalty
-force computed from the state at the control instant). Events: contact switches, push start and
-end, a fall (which ends the run), foot slips and stumbles (:class:`~sims.run.events.ContactMonitor`),
-an interruption (SIGINT/SIGTERM through :class:`~sims.run.signals.StopSignals`), the end.
+Per control frame the sink gets the measured state (what the controller sees: the scenario's realism profile's
+sensors and base state, :class:`~sims.plant.sensors.SensorModel`), the desired motion, ``qdd_des``, the
+feedforward and feedback torques (their sum is the command), the measured applied torque (``tau``: the
+actuators' output at the frame's first simulation step, after saturation, delay and bandwidth,
+:class:`~sims.plant.actuators.ActuatorModel`, before joint friction, plus the torque sensor's noise) and the
+controller's contact set; after the first simulation step of the frame it gets the ground-truth force at every
+contact point (the penalty force computed from the state at the control instant). Events: contact switches, push
+start and end, a fall (which ends the run; judged on the true state), foot slips and stumbles
+(:class:`~sims.run.events.ContactMonitor`), torque clamps per joint (``torque_clamp_start`` / ``_end``), the
+controller's departures from eq 15 (``id_limited_start`` / ``_end``, :mod:`sims.control.limits`), an interruption
+(SIGINT/SIGTERM through :class:`~sims.run.signals.StopSignals`), the end.
+
+Seeds (``scenario.seed``): the terrain (``default_rng(seed)``), the physical variation
+(:class:`~sims.scenarios.Variation`), the sensor noise and the model error (:mod:`sims.plant.realism`), each its
+own stream.
 """
 
 from __future__ import annotations
@@ -14,22 +23,26 @@ import contextlib
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import sims.robots
-from pipeline import LogHeader, LogWriter, RobotSpec
+from pipeline import BodyInertia, LogHeader, LogWriter, RobotModel, RobotProfile, RobotSpec, inertias_to_json
 from pipeline.errors import InputError
 
-from ..control.controller import Controller, ControllerConfig, ControlOutput, Reference
+from ..control.controller import Controller, ControllerConfig, Reference
 from ..control.gains import Gains
+from ..control.limits import ControlLimits
 from ..control.motions import Motion
+from ..plant.actuators import ActuatorModel
 from ..plant.plant import Plant
+from ..plant.realism import MODEL_STREAM, SENSOR_STREAM, RealismProfile
+from ..plant.sensors import SensorModel
 from ..scenarios.scenario import CONTROL_DT_NS, SIM_DT_NS, Scenario
-from .events import ContactEventCriteria, ContactMonitor
+from .events import ContactEventCriteria, ContactMonitor, Episodes
 from .signals import StopSignals
 from .sinks import McapSink, Sink
 
@@ -58,12 +71,15 @@ class RunResult:
 
 
 def controller_config(scenario: Scenario, controller: str, spec: RobotSpec, q0: np.ndarray,
-                      mass_scale: float = 1.0, gain_scale: float = 1.0) -> ControllerConfig:
-    """The controller of a scenario: ``pd``, ``pdff`` or ``pdff_weighted`` (eq 16 weights)."""
+                      mass_scale: float = 1.0, gain_scale: float = 1.0,
+                      body_inertias: dict[str, BodyInertia] | None = None) -> ControllerConfig:
+    """The controller of a scenario: ``pd``, ``pdff`` or ``pdff_weighted`` (eq 16 weights), its gains designed
+    from its own model (``body_inertias``: the model error of a realistic plant), within the robot's limits when
+    the scenario says so (:attr:`Scenario.within_limits`)."""
     if controller not in scenario.controllers:
         raise InputError(f"scenario {scenario.name!r} has controllers {list(scenario.controllers)}, "
                          f"not {controller!r}")
-    model = spec.model()
+    model = spec.model(mass_scale=mass_scale, body_inertias=body_inertias)
     gains = Gains.design(spec, model, q0, scenario.gain_omega_rad_s, scenario.gain_zeta,
                          control_dt=CONTROL_DT_NS * 1e-9, kp_cap=scenario.gain_kp_cap,
                          kd_cap=scenario.gain_kd_cap)
@@ -73,15 +89,26 @@ def controller_config(scenario: Scenario, controller: str, spec: RobotSpec, q0: 
     if controller == "pdff_weighted":
         weights = model.joint_vector(scenario.weights, default=1.0)
     mode = "pd" if controller == "pd" else "pdff"
+    limits = None
+    if scenario.within_limits:
+        limits = ControlLimits(RobotProfile.from_spec(spec, model).effort_limit_Nm, mu=scenario.friction)
     return ControllerConfig(mode=mode, gains=gains, weights=weights, contact_mode=scenario.contact_mode,
-                            mass_scale=mass_scale, balance=scenario.balance, control_dt=CONTROL_DT_NS * 1e-9)
+                            mass_scale=mass_scale, body_inertias=body_inertias, limits=limits,
+                            balance=scenario.balance, control_dt=CONTROL_DT_NS * 1e-9)
 
 
-def initial_state(spec: RobotSpec, ref: Reference, sink_m: float) -> np.ndarray:
-    """Joints at the motion's start, base upright, lowest contact point ``sink_m`` below z = 0."""
+def initial_state(spec: RobotSpec, ref: Reference, sink_m: float, joint_offset_rad: np.ndarray | None = None,
+                  base_xy_m: np.ndarray | None = None) -> np.ndarray:
+    """Joints at the motion's start (plus ``joint_offset_rad``, kept within the joint limits), base upright at
+    ``base_xy_m`` (default 0), lowest contact point ``sink_m`` below z = 0."""
     model = spec.model()
     q = model.neutral()
     q[7:] = ref.q_des
+    if joint_offset_rad is not None:
+        lower, upper = model.model.lowerPositionLimit[7:], model.model.upperPositionLimit[7:]
+        q[7:] = np.clip(q[7:] + joint_offset_rad, lower, upper)
+    if base_xy_m is not None:
+        q[0:2] = base_xy_m
     z = model.contact_positions(q, [c.name for c in spec.contact_points])[:, 2]
     q[2] = -float(np.min(z)) - sink_m
     return q
@@ -108,6 +135,52 @@ class Setup:
     duration_s: float
     contact_names: list[str]
     header: LogHeader
+    actuators: ActuatorModel
+    sensors: SensorModel
+
+
+def _varied_scenario(scenario: Scenario, n_joints: int) -> tuple[Scenario, dict[str, Any] | None]:
+    """The scenario with its seed's physical variation drawn (the first push delayed), and the draw (None: none)."""
+    if not scenario.variation.active:
+        return scenario, None
+    drawn = scenario.variation.draw(scenario.seed, n_joints)
+    if scenario.pushes is not None and drawn["push_delay_s"] > 0:
+        scenario = scenario.with_overrides(pushes=replace(scenario.pushes,
+                                                          first_s=scenario.pushes.first_s + drawn["push_delay_s"]))
+    return scenario, drawn
+
+
+def _plant_json(profile: RealismProfile, robot: RobotProfile, coulomb: np.ndarray, viscous: np.ndarray,
+                actuators: ActuatorModel) -> dict[str, Any]:
+    """The log's ``parameters["plant"]``: the profile and the per-joint values it resolves to."""
+    names = robot.joint_names
+
+    def per_joint(a: np.ndarray) -> dict[str, float | None]:
+        return {n: (float(x) if math.isfinite(x) else None) for n, x in zip(names, a.tolist(), strict=True)}
+
+    return {**profile.to_json(), "resolved": {
+        "effort_limit_Nm": per_joint(actuators.limit_Nm), "coulomb_friction_Nm": per_joint(coulomb),
+        "viscous_friction_Nms_per_rad": per_joint(viscous), "delay_steps": actuators.delay_steps,
+        "bandwidth_alpha_per_step": actuators.alpha, "encoder_resolution_rad": profile.sensors.resolution_rad}}
+
+
+def _controller_json(controller: str, config: ControllerConfig, joint_names: tuple[str, ...], mass_scale: float,
+                     gain_scale: float) -> dict[str, Any]:
+    """The log's ``parameters["controller"]``: everything a replay needs to rebuild the controller's model."""
+    out = {
+        "name": controller,
+        "mode": config.mode,
+        "gains": config.gains.to_json(joint_names),
+        "weights": None if config.weights is None else dict(zip(joint_names, config.weights.tolist(), strict=True)),
+        "contact_mode": config.contact_mode,
+        "model_mass_scale": mass_scale,
+        "gain_scale": gain_scale,
+        "balance": None if config.balance is None else {"kp": config.balance.kp, "kd": config.balance.kd},
+        "limits": None if config.limits is None else config.limits.to_json(joint_names),
+    }
+    if config.body_inertias is not None:
+        out["model_body_inertias"] = inertias_to_json(config.body_inertias)
+    return out
 
 
 def prepare(
@@ -127,13 +200,25 @@ def prepare(
         raise InputError(f"duration must be a positive number of seconds, got {duration_s!r}")
     control_dt = CONTROL_DT_NS * 1e-9
     plant_model = spec.model()
+    profile = scenario.realism
+    scenario, drawn = _varied_scenario(scenario, plant_model.n_joints)
     motion = scenario.motion(spec, plant_model, control_dt, scenario.duration_s, duration)
-    q0 = initial_state(spec, motion(0.0), scenario.ground_sink_m)
-    config = controller_config(scenario, controller, spec, q0, mass_scale, gain_scale)
+    q0 = initial_state(spec, motion(0.0), scenario.ground_sink_m,
+                       None if drawn is None else np.array(drawn["joint_rad"]),
+                       None if drawn is None else np.array(drawn["base_xy_m"]))
+    bodies = _model_error(profile, plant_model, scenario.seed)
+    config = controller_config(scenario, controller, spec, q0, mass_scale, gain_scale, bodies)
     ctrl = Controller(spec, config)
     ground = scenario.ground(plant_model.total_mass_kg, len(spec.contact_points), ground_model)
     plant = Plant(spec, plant_model, ground, sim_dt=SIM_DT_NS * 1e-9, terrain=scenario.build_terrain(),
                   enforce_joint_limits=ENFORCE_LIMITS)
+    robot = RobotProfile.from_spec(spec, plant_model, friction_coefficient=scenario.friction)
+    coulomb, viscous = profile.friction.per_joint(robot.effort_limit_Nm, robot.velocity_limit_radps)
+    if profile.friction.active:
+        plant.set_joint_friction(coulomb, viscous)
+    actuators = ActuatorModel(profile.actuator, robot.effort_limit_Nm, SIM_DT_NS * 1e-9)
+    sensors = SensorModel(profile.sensors, profile.base, robot.effort_limit_Nm, control_dt,
+                          np.random.default_rng([scenario.seed, SENSOR_STREAM]))
     plant.reset(q0)
     contact_names = spec.stance_contacts(list(spec.feet), scenario.contact_mode)  # the log's contact_active order
     joint_names = plant_model.joint_names
@@ -141,19 +226,13 @@ def prepare(
         **scenario.parameters(),
         "run_duration_s": duration,
         "motion": motion.parameters(),
-        "controller": {
-            "name": controller,
-            "mode": config.mode,
-            "gains": config.gains.to_json(joint_names),
-            "weights": None if config.weights is None else dict(zip(joint_names, config.weights.tolist(), strict=True)),
-            "contact_mode": config.contact_mode,
-            "model_mass_scale": mass_scale,
-            "gain_scale": gain_scale,
-            "balance": None if config.balance is None else {"kp": config.balance.kp, "kd": config.balance.kd},
-        },
+        "controller": _controller_json(controller, config, joint_names, mass_scale, gain_scale),
+        "plant": _plant_json(profile, robot, coulomb, viscous, actuators),
         "ground": asdict(ground),
         "joint_limits_enforced": ENFORCE_LIMITS,
     }
+    if drawn is not None:
+        params["variation"] = {**scenario.variation.to_json(), "drawn": drawn}
     header = LogHeader(
         robot_spec=spec,
         joint_names=joint_names,
@@ -166,7 +245,15 @@ def prepare(
         sim_dt_ns=SIM_DT_NS,
         parameters=params,
     )
-    return Setup(scenario, controller, spec, plant, ctrl, motion, q0, duration, contact_names, header)
+    return Setup(scenario, controller, spec, plant, ctrl, motion, q0, duration, contact_names, header, actuators,
+                 sensors)
+
+
+def _model_error(profile: RealismProfile, model: RobotModel, seed: int) -> dict[str, BodyInertia] | None:
+    """The controller's per-body model error of this seed (None: the controller's model is the plant's)."""
+    if not profile.model_error.active:
+        return None
+    return profile.model_error.draw(model, np.random.default_rng([seed, MODEL_STREAM]))
 
 
 class _Loop:
@@ -183,6 +270,10 @@ class _Loop:
         self.pushing = False
         self.active_of: dict[tuple[str, ...], np.ndarray] = {}  # contact_active flags per contact set
         self.predict = sink.wants_predicted_forces
+        dt = CONTROL_DT_NS * 1e-9
+        self.clamps = Episodes("torque_clamp", plant.map.joint_names, dt)
+        self.limited = Episodes("id_limited", ("feedforward",), dt)
+        self.ideal = setup.actuators.passthrough and setup.sensors.passthrough
 
     def event(self, t_ns: int, kind: str, detail: dict[str, Any]) -> None:
         self.events.append((t_ns, kind, detail))
@@ -197,21 +288,41 @@ class _Loop:
             return True
         return False
 
-    def control(self, t_ns: int, q: np.ndarray, v: np.ndarray) -> tuple[Reference, ControlOutput]:
-        """The controller at this frame (a contact switch event when the motion's stance changes), to the sink."""
+    def control(self, t_ns: int, q: np.ndarray, v: np.ndarray) -> tuple[Reference, np.ndarray, np.ndarray]:
+        """The controller at this frame on the measured state of the true ``q``, ``v`` (a contact switch event
+        when the motion's stance changes; clamp and eq-15 episodes), to the sink. Returns the reference, the
+        clamped command and the torque applied at the frame's first simulation step."""
         ref = self.setup.motion(t_ns * 1e-9)
         if ref.stance != self.last_stance:
             if self.last_stance is not None:
                 self.event(t_ns, "contact_switch", {"from": list(self.last_stance), "to": list(ref.stance)})
             self.last_stance = ref.stance
-        out = self.setup.controller.compute(q, v, ref, predict_forces=self.predict)
+        q_m, v_m = self.setup.sensors.measure(q, v)
+        out = self.setup.controller.compute(q_m, v_m, ref, predict_forces=self.predict)
         active = self.active_of.get(out.contacts)
         if active is None:
             active = self.active_of[out.contacts] = np.zeros(len(self.index), dtype=bool)
             active[[self.index[c] for c in out.contacts]] = True
             active.flags.writeable = False  # shared by every frame with this contact set
-        self.sink.frame(t_ns, q, v, ref, out, active)
-        return ref, out
+        for kind, detail in self.limited.update([out.id_status != "eq15"], [0.0],
+                                                {0: {"status": out.id_status}}):
+            self.event(t_ns, kind, detail)
+        if self.ideal:
+            self.sink.frame(t_ns, q_m, v_m, ref, out, active)
+            return ref, out.tau, out.tau
+        act = self.setup.actuators
+        command, clamped = act.clamp(out.tau)
+        for kind, detail in self.clamps.update(clamped, out.tau, {i: {"limit_Nm": float(act.limit_Nm[i])}
+                                                                   for i in np.flatnonzero(clamped)}):
+            self.event(t_ns, kind, detail)
+        applied = act.step(command)
+        self.sink.frame(t_ns, q_m, v_m, ref, out._replace(tau=self.setup.sensors.measure_torque(applied)), active)
+        return ref, command, applied
+
+    def close_episodes(self, t_ns: int) -> None:
+        """End events of the clamp and eq-15 episodes still open at the run's end."""
+        for kind, detail in [*self.clamps.close(), *self.limited.close()]:
+            self.event(t_ns, kind, detail)
 
     def push(self, t_ns: int, t: float) -> None:
         """The base push at simulation time ``t`` (s), its start and end events."""
@@ -227,14 +338,17 @@ class _Loop:
         elif now:  # (between pushes the plant's base force stays zero)
             self.setup.plant.set_base_force(f)
 
-    def steps(self, t_ns: int, ref: Reference, out: ControlOutput) -> None:
-        """The simulation steps of one control frame (torque held); truth and contact events after the first."""
+    def steps(self, t_ns: int, ref: Reference, command: np.ndarray, applied: np.ndarray) -> None:
+        """The simulation steps of one control frame (the command held; ``applied`` at the first step, then the
+        actuators' output); truth and contact events after the first."""
         plant = self.setup.plant
         t = t_ns * 1e-9
-        forces = plant.joint_forces(out.tau)  # DART's generalized forces, the same for every step of the frame
+        forces = plant.joint_forces(applied)  # DART's generalized forces (ideal: the same for every step)
         stance_at = self.setup.motion.stance_at
         for s in range(CONTROL_DT_NS // SIM_DT_NS):
             self.push(t_ns + s * SIM_DT_NS, t + s * SIM_DT_NS * 1e-9)
+            if s and not self.ideal:
+                forces = plant.joint_forces(self.setup.actuators.step(command))
             plant.step_forces(forces)
             if s == 0:
                 self.sink.truth(t_ns, *plant.truth())
@@ -264,13 +378,14 @@ def simulate(setup: Setup, sink: Sink, progress: Callable[[float], None] | None 
         if state is None or loop.fallen(t_ns, state[0]):
             fall_t = t_ns * 1e-9
             break
-        ref, out = loop.control(t_ns, *state)
+        ref, command, applied = loop.control(t_ns, *state)
         frames += 1
-        loop.steps(t_ns, ref, out)
+        loop.steps(t_ns, ref, command, applied)
         if progress is not None and k % 250 == 0:
             progress(t_ns * 1e-9)
     end_ns = (frames - 1) * CONTROL_DT_NS if frames else 0
     events = loop.events
+    loop.close_episodes(max(end_ns, events[-1][0] if events else 0))
     if interrupted is not None:
         loop.event(max(end_ns, events[-1][0] if events else 0), "interrupted",
                    {"signal": interrupted, "frames": frames})

@@ -11,6 +11,8 @@ from .quadruped import QUADRUPED_SCENARIOS
 from .registry import SCENARIOS, get_scenario
 from .scenario import (
     CONTROL_DT_NS,
+    NO_VARIATION,
+    SEEDED_VARIATION,
     SIM_DT_NS,
     FallCriteria,
     MotionSource,
@@ -18,7 +20,9 @@ from .scenario import (
     PushSchedule,
     Scenario,
     TerrainSpec,
+    Variation,
 )
 
-__all__ = ["BIPED_SCENARIOS", "CONTROL_DT_NS", "QUADRUPED_SCENARIOS", "SCENARIOS", "SIM_DT_NS", "FallCriteria",
-           "MotionSource", "PlannedSource", "PushSchedule", "Scenario", "TerrainSpec", "get_scenario"]
+__all__ = ["BIPED_SCENARIOS", "CONTROL_DT_NS", "NO_VARIATION", "QUADRUPED_SCENARIOS", "SCENARIOS", "SEEDED_VARIATION",
+           "SIM_DT_NS", "FallCriteria", "MotionSource", "PlannedSource", "PushSchedule", "Scenario", "TerrainSpec",
+           "Variation", "get_scenario"]

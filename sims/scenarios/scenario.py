@@ -23,13 +23,15 @@ from pipeline.errors import InputError, UnknownNameError
 from ..control.gains import BalanceGains
 from ..control.motions import Motion, PlannedMotion
 from ..plant.ground import GroundParams
+from ..plant.realism import RealismProfile, realism_profile
 from ..plant.terrain import TERRAINS, Terrain
 
-__all__ = ["CONTROL_DT_NS", "PLAN_CACHE_SIZE", "SIM_DT_NS", "FallCriteria", "MotionSource", "PlannedSource",
-           "PushSchedule", "Scenario", "TerrainSpec"]
+__all__ = ["CONTROL_DT_NS", "NO_VARIATION", "PLAN_CACHE_SIZE", "SEEDED_VARIATION", "SIM_DT_NS", "VARIATION_STREAM",
+           "FallCriteria", "MotionSource", "PlannedSource", "PushSchedule", "Scenario", "TerrainSpec", "Variation"]
 
 CONTROL_DT_NS = 2_000_000  # 500 Hz control, zero-order hold
 SIM_DT_NS = 1_000_000  # 1 kHz simulation
+VARIATION_STREAM = 3  # np.random.default_rng([seed, VARIATION_STREAM]): a run's physical variation
 
 
 class MotionSource(Protocol):
@@ -115,6 +117,44 @@ class PushSchedule:
 
 
 @dataclass(frozen=True)
+class Variation:
+    """The physical variation a seed draws (uniformly, from ``[seed, VARIATION_STREAM]``): every joint's initial
+    angle moved by up to ``+-joint_rad``, the base's initial x-y by up to ``+-base_m`` (its height then set so the
+    lowest contact point sinks the scenario's ``ground_sink_m``, as without variation), and the first push's onset
+    delayed by ``U(0, push_onset_s)`` (the later pushes keep their period). :data:`NO_VARIATION`: the nominal run."""
+
+    joint_rad: float = 0.0
+    base_m: float = 0.0
+    push_onset_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("joint_rad", "base_m", "push_onset_s"):
+            val = getattr(self, name)
+            if not (isinstance(val, int | float) and math.isfinite(val) and val >= 0):
+                raise InputError(f"variation {name} must be a finite number >= 0, got {val!r}")
+
+    @property
+    def active(self) -> bool:
+        return self.joint_rad > 0 or self.base_m > 0 or self.push_onset_s > 0
+
+    def draw(self, seed: int, n_joints: int) -> dict[str, Any]:
+        """This seed's draw: ``{"joint_rad": (n,) list, "base_xy_m": [2], "push_delay_s": float}``."""
+        rng = np.random.default_rng([seed, VARIATION_STREAM])
+        u = rng.uniform(-1.0, 1.0, n_joints + 2)
+        return {"joint_rad": (self.joint_rad * u[:n_joints]).tolist(),
+                "base_xy_m": (self.base_m * u[n_joints:]).tolist(),
+                "push_delay_s": float(self.push_onset_s * rng.uniform(0.0, 1.0))}
+
+    def to_json(self) -> dict[str, float]:
+        return {"joint_rad": self.joint_rad, "base_m": self.base_m, "push_onset_s": self.push_onset_s}
+
+
+NO_VARIATION = Variation()
+#: the evaluation's seeded variation: a few mrad and mm of initial posture (a robot never starts twice the same)
+SEEDED_VARIATION = Variation(joint_rad=0.003, base_m=0.003)
+
+
+@dataclass(frozen=True)
 class FallCriteria:
     """A fall: base below ``min_height_fraction`` of nominal, or base tilted more than ``max_tilt_rad``."""
 
@@ -168,6 +208,11 @@ class Scenario:
     terrain: TerrainSpec | None = None
     # per controller, fields that differ from the scenario's (e.g. {"pd": {"gain_kp_cap": 1.0}})
     controller_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    # the plant's realism (sims.plant.realism): None is the robot's "ideal" preset, the exact-model upper bound
+    plant: RealismProfile | None = None
+    variation: Variation = NO_VARIATION  # what the seed varies physically (initial posture, push onset)
+    # keep the controller within the URDF torque limits and the contact-force limits (sims.control.limits)
+    within_limits: bool = True
 
     def __post_init__(self) -> None:
         names = {f.name for f in fields(self)} - {"name", "controllers", "controller_overrides"}
@@ -184,6 +229,15 @@ class Scenario:
 
     def with_overrides(self, **kw: Any) -> Scenario:
         return replace(self, **kw)
+
+    @property
+    def realism(self) -> RealismProfile:
+        """The plant's realism profile (the robot's ``ideal`` preset when none is set)."""
+        return self.plant if self.plant is not None else realism_profile(self.robot, "ideal")
+
+    def with_plant(self, name: str, overrides: Mapping[str, Any] | None = None) -> Scenario:
+        """This scenario on the robot's realism preset ``name`` (``ideal`` | ``realistic``) with overrides."""
+        return replace(self, plant=realism_profile(self.robot, name, overrides))
 
     def for_controller(self, controller: str) -> Scenario:
         """This scenario as ``controller`` runs it: with the fields ``controller_overrides`` gives it."""
@@ -212,7 +266,11 @@ class Scenario:
             "pushes": None if self.pushes is None else self.pushes.to_json(),
             "fall": self.fall.to_json(),
             "seed": self.seed,
+            "plant": self.realism.to_json(),
+            "within_limits": self.within_limits,
         }
+        if self.variation.active:
+            out["variation"] = self.variation.to_json()
         if self.terrain is not None:
             out["terrain"] = self.terrain.build(self.seed).description
             out["controller_overrides"] = {c: dict(o) for c, o in self.controller_overrides.items()}
