@@ -10,7 +10,9 @@ until one is feasible (``status``)::
 
     "eq15"            eq 15/16 itself, when it is within the bounds and the force limits (bit for bit);
     "redistributed"   min 1/2 tau^T W^-1 tau  s.t.  A tau = b_u,  lo <= tau <= hi,  C lambda(tau) <= d;
-    "no_force_limits" the same without C lambda <= d (the torque bounds hold, a force limit does not);
+    "no_force_limits" the same without C lambda <= d (the torque bounds hold, a force limit does not); when A
+                      tau = b_u has one solution (a single flat foot: ``rank A = n``) it is eq 15's, kept if it
+                      is within the bounds: only a different ``qdd_des`` could change the forces;
     "clamped"         min 1/2 |A tau - b_u|^2 + eps/2 tau^T W^-1 tau  s.t.  lo <= tau <= hi:
                       no torque within the bounds realises qdd_d (single support at a hard touch-down), the
                       nearest one is applied and the acceleration it gives differs from qdd_d.
@@ -43,6 +45,7 @@ STATUSES = ("eq15", "redistributed", "no_force_limits", "clamped")
 BOUND_TOL = 1e-6
 _CLAMP_REG = 1e-8  # eps of the "clamped" least squares: picks the minimum-norm torque among equally near ones
 _EPS_ABS = 1e-10  # proxsuite's absolute accuracy
+_MAX_ITER = 300  # measured: the biped's feasible problems take 7-9 iterations; far more means an infeasible one
 
 
 @dataclass(frozen=True)
@@ -92,7 +95,7 @@ def _solve(H: np.ndarray, g: np.ndarray, A: np.ndarray | None, b: np.ndarray | N
     qp = proxsuite.proxqp.dense.QP(n, n_eq, n_in, box_constraints=True)
     qp.settings.eps_abs = _EPS_ABS
     qp.settings.eps_rel = 0.0
-    qp.settings.max_iter = 1000
+    qp.settings.max_iter = _MAX_ITER
     qp.settings.verbose = False
     l_in = None if C is None else np.full(n_in, -1e20)
     qp.init(H, g, A, b, C, l_in, u, lo, hi)
@@ -142,13 +145,16 @@ def bounded_inverse_dynamics(
     g = np.zeros(n)
 
     tau, status = None, "clamped"
-    if not bool(res.underactuated):
+    free = n - int(res.rank_A)  # dimensions of the torques that satisfy A tau = b_u (0: eq 15 is the only one)
+    if not bool(res.underactuated) and free > 0:
         if limits is not None:
             tau = _solve(H, g, A, b_u, -limits.C @ G, limits.d - limits.C @ lam_b, lo, hi)
             status = "redistributed"
         if tau is None:
             tau = _solve(H, g, A, b_u, None, None, lo, hi)
             status = "redistributed" if limits is None else "no_force_limits"
+    elif not bool(res.underactuated) and _within(res.tau, lo, hi):
+        tau, status = res.tau, "no_force_limits"  # nothing to redistribute (single support): eq 15 as it is
     if tau is None:
         tau = _solve(A.T @ A + _CLAMP_REG * H, -A.T @ b_u, None, None, None, None, lo, hi)
         status = "clamped"

@@ -97,8 +97,24 @@ class Controller:
         if config.gains.kp.shape != (n,):
             raise InputError(f"gains have {config.gains.kp.shape[0]} entries, the robot has {n} joints")
         self._stance_cache: dict[tuple[str, ...], list[str]] = {}
+        self._gains_cache: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self._foot_joints = _foot_joints(spec, self.model) if config.gains.scheduled else {}
         self._q_ref: np.ndarray | None = None
         self._v_ref: np.ndarray | None = None
+
+    def gains_for(self, stance: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """``(kp, kd)`` of this stance: the swing gains on the joints of the feet not in it (:class:`Gains`)."""
+        g = self.config.gains
+        if not g.scheduled:
+            return g.kp, g.kd
+        out = self._gains_cache.get(stance)
+        if out is None:
+            swinging = np.zeros(self.model.n_joints, dtype=bool)
+            for foot, mask in self._foot_joints.items():
+                if foot not in stance:
+                    swinging |= mask
+            out = self._gains_cache[stance] = g.select(swinging)
+        return out
 
     def contacts_for(self, stance: tuple[str, ...]) -> list[str]:
         names = self._stance_cache.get(stance)
@@ -148,10 +164,10 @@ class Controller:
         names = self.contacts_for(ref.stance)
         fd = self.model.frame_dynamics(q, v, names)
         qdd = self.desired_accelerations(q, v, ref, fd)
-        g = self.config.gains
+        kp, kd = self.gains_for(ref.stance)
         if self.config.balance is not None and ref.base_xy is not None and self.config.reference_leak_s > 0:
             ref = self._integrated_reference(ref, qdd)
-        tau_fb = g.kp * (ref.q_des - q[7:]) + g.kd * (ref.v_des - v[6:])
+        tau_fb = kp * (ref.q_des - q[7:]) + kd * (ref.v_des - v[6:])
         if self.config.mode == "pd" and not predict_forces:
             tau_ff = np.zeros_like(tau_fb)
             forces = np.full(fd.J_c.shape[0], np.nan)
@@ -223,6 +239,20 @@ def _pinv_apply(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     except np.linalg.LinAlgError:
         pass
     return np.linalg.lstsq(A, b, rcond=1e-10)[0]
+
+
+def _foot_joints(spec: RobotSpec, model) -> dict[str, np.ndarray]:
+    """Per foot, which joints ``(n,) bool`` carry it: the joints from the base to its contact points' link."""
+    pm = model.model
+    out = {}
+    for foot, points in spec.feet.items():
+        mask = np.zeros(model.n_joints, dtype=bool)
+        for p in points:
+            for j in pm.supports[pm.frames[pm.getFrameId(p)].parentJoint]:
+                if j >= 2:  # (0: the universe, 1: the free flyer)
+                    mask[model.joint_index(pm.names[j])] = True
+        out[foot] = mask
+    return out
 
 
 def _base_rotation(q: np.ndarray) -> np.ndarray:

@@ -16,7 +16,9 @@ import numpy as np
 
 from .realism import Actuators
 
-__all__ = ["ActuatorModel"]
+__all__ = ["CLAMP_RTOL", "ActuatorModel"]
+
+CLAMP_RTOL = 1e-9  # relative: rounding of a command summed to sit exactly at its limit, not a clamp
 
 
 class ActuatorModel:
@@ -38,9 +40,11 @@ class ActuatorModel:
         return not self.config.active
 
     def clamp(self, command_Nm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(command clamped to +-limit, which joints were clamped (n,) bool)``."""
+        """``(command clamped to +-limit, which joints were clamped (n,) bool)``; a command beyond its limit by
+        no more than :data:`CLAMP_RTOL` (a controller that keeps ``tau_ff + tau_fb`` at the limit, summed in
+        floating point) is clamped without counting as a clamp."""
         clamped = np.clip(command_Nm, -self.limit_Nm, self.limit_Nm)
-        return clamped, clamped != command_Nm
+        return clamped, np.abs(command_Nm) > self.limit_Nm * (1.0 + CLAMP_RTOL)
 
     def step(self, clamped_Nm: np.ndarray) -> np.ndarray:
         """The torque applied during the next simulation step, given the (clamped) command held now."""

@@ -74,15 +74,17 @@ def controller_config(scenario: Scenario, controller: str, spec: RobotSpec, q0: 
                       mass_scale: float = 1.0, gain_scale: float = 1.0,
                       body_inertias: dict[str, BodyInertia] | None = None) -> ControllerConfig:
     """The controller of a scenario: ``pd``, ``pdff`` or ``pdff_weighted`` (eq 16 weights), its gains designed
-    from its own model (``body_inertias``: the model error of a realistic plant), within the robot's limits when
-    the scenario says so (:attr:`Scenario.within_limits`)."""
+    from its own model (``body_inertias``: the model error of a realistic plant) and capped for the actuators'
+    delay and bandwidth (:meth:`Gains.design`), within the robot's limits when the scenario says so
+    (:attr:`Scenario.within_limits`)."""
     if controller not in scenario.controllers:
         raise InputError(f"scenario {scenario.name!r} has controllers {list(scenario.controllers)}, "
                          f"not {controller!r}")
     model = spec.model(mass_scale=mass_scale, body_inertias=body_inertias)
+    act = scenario.realism.actuator
     gains = Gains.design(spec, model, q0, scenario.gain_omega_rad_s, scenario.gain_zeta,
                          control_dt=CONTROL_DT_NS * 1e-9, kp_cap=scenario.gain_kp_cap,
-                         kd_cap=scenario.gain_kd_cap)
+                         kd_cap=scenario.gain_kd_cap, actuator_lag_s=Gains.loop_lag_s(act.delay_s, act.bandwidth_hz))
     if gain_scale != 1.0:
         gains = gains.scaled(gain_scale)
     weights = None
@@ -99,14 +101,25 @@ def controller_config(scenario: Scenario, controller: str, spec: RobotSpec, q0: 
 
 def initial_state(spec: RobotSpec, ref: Reference, sink_m: float, joint_offset_rad: np.ndarray | None = None,
                   base_xy_m: np.ndarray | None = None) -> np.ndarray:
-    """Joints at the motion's start (plus ``joint_offset_rad``, kept within the joint limits), base upright at
-    ``base_xy_m`` (default 0), lowest contact point ``sink_m`` below z = 0."""
+    """Joints at the motion's start, base upright at ``base_xy_m`` (default 0), lowest contact point ``sink_m``
+    below z = 0.
+
+    ``joint_offset_rad`` (a seed's variation) moves the posture by its part that keeps the stance's contacts where
+    they are (the offset, base fixed, projected on the null space of the stance's ``J_C`` with the base free: the
+    base moves instead of the feet, to first order): joint offsets against planted feet would leave the PD
+    fighting the closed chain for the whole run instead of a transient; joints stay within their limits."""
     model = spec.model()
     q = model.neutral()
     q[7:] = ref.q_des
     if joint_offset_rad is not None:
+        names = spec.stance_contacts(ref.stance, "point")
+        dv = np.concatenate([np.zeros(6), joint_offset_rad])
+        if names:
+            J = model.contact_jacobian(q, names)
+            dv = dv - np.linalg.pinv(J, rcond=1e-10) @ (J @ dv)
+        q = model.integrate(q, dv)
         lower, upper = model.model.lowerPositionLimit[7:], model.model.upperPositionLimit[7:]
-        q[7:] = np.clip(q[7:] + joint_offset_rad, lower, upper)
+        q[7:] = np.clip(q[7:], lower, upper)
     if base_xy_m is not None:
         q[0:2] = base_xy_m
     z = model.contact_positions(q, [c.name for c in spec.contact_points])[:, 2]

@@ -119,9 +119,10 @@ class PushSchedule:
 @dataclass(frozen=True)
 class Variation:
     """The physical variation a seed draws (uniformly, from ``[seed, VARIATION_STREAM]``): every joint's initial
-    angle moved by up to ``+-joint_rad``, the base's initial x-y by up to ``+-base_m`` (its height then set so the
-    lowest contact point sinks the scenario's ``ground_sink_m``, as without variation), and the first push's onset
-    delayed by ``U(0, push_onset_s)`` (the later pushes keep their period). :data:`NO_VARIATION`: the nominal run."""
+    angle moved by up to ``+-joint_rad`` (its part that keeps the feet where they are:
+    :func:`sims.run.initial_state`), the base's initial x-y by up to ``+-base_m`` (its height then set so the lowest
+    contact point sinks the scenario's ``ground_sink_m``, as without variation), and the first push's onset delayed
+    by ``U(0, push_onset_s)`` (the later pushes keep their period). :data:`NO_VARIATION`: the nominal run."""
 
     joint_rad: float = 0.0
     base_m: float = 0.0
