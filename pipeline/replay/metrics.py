@@ -17,7 +17,8 @@ __all__ = ["log_metrics"]
 
 
 def log_metrics(path: str | Path) -> dict[str, Any]:
-    """RMS joint tracking error (rad) and applied torque (N m) per joint, feedforward share, events.
+    """RMS joint tracking error (rad), applied torque, feedforward and feedback torque (N m) per joint, feedforward
+    share, events.
 
     ``ff_share = sum |tau_ff| / (sum |tau_ff| + sum |tau_fb|)`` over all joints and frames (the
     paper's Fig. 11 statement: the feedforward carries most of the torque).
@@ -27,6 +28,8 @@ def log_metrics(path: str | Path) -> dict[str, Any]:
         n = h.n_joints
         sq_err = np.zeros(n)
         sq_tau = np.zeros(n)
+        sq_ff = np.zeros(n)
+        sq_fb = np.zeros(n)
         abs_ff = abs_fb = 0.0
         frames = 0
         t0 = t1 = None
@@ -35,6 +38,8 @@ def log_metrics(path: str | Path) -> dict[str, Any]:
             e = b.q[:, 7:] - b.q_des
             sq_err += np.sum(e**2, axis=0)
             sq_tau += np.sum(b.tau**2, axis=0)
+            sq_ff += np.sum(b.tau_ff**2, axis=0)
+            sq_fb += np.sum(b.tau_fb**2, axis=0)
             abs_ff += float(np.abs(b.tau_ff).sum())
             abs_fb += float(np.abs(b.tau_fb).sum())
             frames += b.n_frames
@@ -62,6 +67,8 @@ def log_metrics(path: str | Path) -> dict[str, Any]:
         "events": kinds,
         "rms_tracking_rad": dict(zip(joints, rms_err.tolist(), strict=True)),
         "rms_torque_Nm": dict(zip(joints, rms_tau.tolist(), strict=True)),
+        "rms_tau_ff_Nm": dict(zip(joints, np.sqrt(sq_ff / max(frames, 1)).tolist(), strict=True)),
+        "rms_tau_fb_Nm": dict(zip(joints, np.sqrt(sq_fb / max(frames, 1)).tolist(), strict=True)),
         "ff_share": abs_ff / total if total > 0 else math.nan,
         "base_displacement_m": (base1 - base0).tolist() if base0 is not None and base1 is not None else None,
     }

@@ -76,6 +76,9 @@ class ControllerConfig:
     # reference drifts from the plan (the base tilted 0.2 rad by 7 s with base gains 10/6) and makes
     # any stiffer eq-19 gain unstable (50/14: fall at 3.7 s with 0.5 s, none in 10 s with 0)
     reference_leak_s: float = 0.0
+    # balance only: the PD tracks the plan plus the joint motion that corrects the eq-19 task's base errors at the
+    # position level (the balance task reaching a PD-only controller through its reference; see compute)
+    balance_reference: bool = False
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -123,8 +126,40 @@ class Controller:
             self._stance_cache[stance] = names
         return names
 
+    def _balance_rows(self, q: np.ndarray, v: np.ndarray, ref: Reference) -> tuple[list[np.ndarray], ...]:
+        """The eq-19 base task rows on top of ``J_C`` (x-y, then the orientation's when configured): Jacobians,
+        acceleration targets (minus the rows' drift), position errors and velocity errors."""
+        nv = self.model.nv
+        g = self.config.balance
+        assert g is not None and ref.base_xy is not None
+        R = _base_rotation(q)
+        omega, v_lin = v[3:6], v[0:3]
+        x, xd = q[0:2], (R @ v_lin)[0:2]
+        Jt = np.zeros((2, nv))
+        Jt[:, 0:3] = R[0:2, :]
+        drift = (R @ _cross(omega, v_lin))[0:2]
+        e_x, e_v = ref.base_xy[0] - x, ref.base_xy[1] - xd
+        rows, targets, e_pos, e_vel = [Jt], [ref.base_xy[2] + g.kp * e_x + g.kd * e_v - drift], [e_x], [e_v]
+        if g.orientation_kp > 0 or g.orientation_kd > 0:
+            # base orientation held upright (the plan's): angular acceleration in the base frame
+            Jr = np.zeros((3, nv))
+            Jr[:, 3:6] = np.eye(3)
+            e_r = pin.log3(R.T)
+            rows.append(Jr)
+            targets.append(g.orientation_kp * e_r - g.orientation_kd * omega)
+            e_pos.append(e_r)
+            e_vel.append(-omega)
+        return rows, targets, e_pos, e_vel
+
     def desired_accelerations(self, q: np.ndarray, v: np.ndarray, ref: Reference, fd) -> np.ndarray:
         """``qdd_d`` consistent with the contacts (and the eq-19 base task when configured)."""
+        return self._accelerations_and_reference(q, v, ref, fd)[0]
+
+    def _accelerations_and_reference(self, q: np.ndarray, v: np.ndarray, ref: Reference,
+                                     fd) -> tuple[np.ndarray, Reference]:
+        """``qdd_d`` (:meth:`desired_accelerations`) and the PD's reference: the motion's, or with
+        ``balance_reference`` the motion's plus the joint motion that moves the base by the task's position and
+        velocity errors with the contacts kept (``J_aug^+ [0; e]``: the eq-19 task at the position level)."""
         nv = self.model.nv
         J, d = fd.J_c, fd.Jdot_v
         qdd = np.zeros(nv)
@@ -135,35 +170,30 @@ class Controller:
             rhs = -(d + J[:, 6:] @ ref.a_des)
             qdd[:6] = np.linalg.solve(Jb.T @ Jb + _DAMP_6, Jb.T @ rhs)
         rows, targets = [J], [-d]
+        e_pos: list[np.ndarray] = []
+        e_vel: list[np.ndarray] = []
         if self.config.balance is not None and ref.base_xy is not None:
-            g = self.config.balance
-            R = _base_rotation(q)
-            omega, v_lin = v[3:6], v[0:3]
-            x, xd = q[0:2], (R @ v_lin)[0:2]
-            Jt = np.zeros((2, nv))
-            Jt[:, 0:3] = R[0:2, :]
-            drift = (R @ _cross(omega, v_lin))[0:2]
-            xdd = ref.base_xy[2] + g.kp * (ref.base_xy[0] - x) + g.kd * (ref.base_xy[1] - xd)
-            rows.append(Jt)
-            targets.append(xdd - drift)
-            if g.orientation_kp > 0 or g.orientation_kd > 0:
-                # base orientation held upright (the plan's): angular acceleration in the base frame
-                Jr = np.zeros((3, nv))
-                Jr[:, 3:6] = np.eye(3)
-                rows.append(Jr)
-                targets.append(g.orientation_kp * pin.log3(R.T) - g.orientation_kd * omega)
+            task_rows, task_targets, e_pos, e_vel = self._balance_rows(q, v, ref)
+            rows += task_rows
+            targets += task_targets
         Ja = rows[0] if len(rows) == 1 else np.vstack(rows)  # (J alone: the same values as its copy)
-        if Ja.shape[0]:
-            ba = targets[0] if len(targets) == 1 else np.concatenate(targets)
-            qdd = qdd + _pinv_apply(Ja, ba - Ja @ qdd)
-        return qdd
+        if not Ja.shape[0]:
+            return qdd, ref
+        ba = targets[0] if len(targets) == 1 else np.concatenate(targets)
+        if not (self.config.balance_reference and e_pos):
+            return qdd + _pinv_apply(Ja, ba - Ja @ qdd), ref
+        zeros = np.zeros(J.shape[0])
+        # the three right-hand sides through one factorization: qdd's correction, the reference's dq and dv
+        rhs = np.column_stack([ba - Ja @ qdd, np.concatenate([zeros, *e_pos]), np.concatenate([zeros, *e_vel])])
+        sol = _pinv_apply(Ja, rhs)
+        return qdd + sol[:, 0], ref._replace(q_des=ref.q_des + sol[6:, 1], v_des=ref.v_des + sol[6:, 2])
 
     def compute(self, q: np.ndarray, v: np.ndarray, ref: Reference, *, predict_forces: bool = True) -> ControlOutput:
         """eq 18 at one state. ``predict_forces=False``: a PD-only controller skips the inverse dynamics,
         which it needs only for ``contact_forces`` (then NaN); the torques are the same."""
         names = self.contacts_for(ref.stance)
         fd = self.model.frame_dynamics(q, v, names)
-        qdd = self.desired_accelerations(q, v, ref, fd)
+        qdd, ref = self._accelerations_and_reference(q, v, ref, fd)
         kp, kd = self.gains_for(ref.stance)
         if self.config.balance is not None and ref.base_xy is not None and self.config.reference_leak_s > 0:
             ref = self._integrated_reference(ref, qdd)
@@ -225,7 +255,8 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _pinv_apply(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``A^+ b``: a Cholesky solve of ``A A^T`` when the rows are well independent, else least squares.
+    """``A^+ b`` (``b``: a vector or columns): a Cholesky solve of ``A A^T`` when the rows are well independent,
+    else least squares.
 
     ``np.linalg.lstsq`` (SVD, minimum norm) gives ``A^+ b`` at about a third of the cost of forming
     ``np.linalg.pinv`` (measured 41 vs 106 us for the 24 x 22 two-feet point Jacobian).

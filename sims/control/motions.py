@@ -171,6 +171,19 @@ class PlannedMotion:
     def parameters(self) -> dict[str, object]:
         return dict(self.params)
 
+    def first(self, duration_s: float) -> PlannedMotion:
+        """The plan that planning only ``duration_s`` gives, from this longer one: its first samples, with the
+        velocities and accelerations differenced again (the last samples' one-sided differences) and the
+        parameters' ``duration_s``; a plan of a sampled source that does not depend on its length is then the
+        same bit for bit (:class:`~sims.scenarios.PlannedSource`)."""
+        n = round(duration_s / self.dt_s) + 1
+        if n > len(self.q):
+            raise ValueError(f"a plan of {self.duration_s} s has no first {duration_s} s")
+        base_pos = np.zeros((n, 3))
+        base_pos[:, :2] = self.base_xy[:n, 0]
+        params = {**self.params, "duration_s": duration_s} if "duration_s" in self.params else dict(self.params)
+        return PlannedMotion.from_samples(self.dt_s, self.q[:n].copy(), self.stance[:n], base_pos, params)
+
     def _index(self, t: float) -> int:
         return sample_index(t, self.dt_s, len(self.q))
 

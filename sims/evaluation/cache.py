@@ -1,11 +1,12 @@
 """The log cache: a log is reused when it is *current*, else recorded again.
 
 The manifest ``<logs>/evaluation.json`` holds, per log, a fingerprint of what would be recorded (the
-scenario's parameters, controller, run duration, model mass scale, and the source of every module
-the recording depends on, :data:`RECORDING_SOURCES`) and the run's simulation speed (simulated /
-wall-clock seconds). A log is current when its manifest entry has the same fingerprint and the log
-itself opens, carries the same scenario, controller, run duration and mass scale, and ends with an
-``end`` event (a killed run is recorded again).
+scenario's parameters with the run's plant profile, seed, variation and push, the controller, run
+duration, model mass scale, and the source of every module the recording depends on,
+:data:`RECORDING_SOURCES`) and the run's simulation speed (simulated / wall-clock seconds). A log is
+current when its manifest entry has the same fingerprint and the log itself opens, carries the same
+scenario, controller, run duration, mass scale, profile and seed, and ends with an ``end`` event (a
+killed run is recorded again).
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ import numpy as np
 
 from pipeline.errors import FbidError
 
-from ..scenarios import SCENARIOS
 from .plan import Run
 
 __all__ = ["RECORDING_SOURCES", "Manifest", "clean_json", "code_hash", "fingerprint", "log_is_complete",
@@ -61,15 +61,16 @@ def code_hash() -> str:
 
 
 def fingerprint(run: Run, code_hash: str) -> str:
-    """What a log of ``run`` would be: scenario parameters, controller, duration, model scale, code."""
-    sc = SCENARIOS[run.scenario]
-    blob = json.dumps({"scenario": sc.parameters(), "controller": run.controller, "duration_s": run.duration_s,
-                       "mass_scale": run.mass_scale, "code": code_hash}, sort_keys=True, default=str)
+    """What a log of ``run`` would be: its scenario's parameters (profile, seed, variation, push included), the
+    run (controller, duration, model scale, ...), the code."""
+    blob = json.dumps({"scenario": run.scenario_value().parameters(), "run": run.to_json(), "code": code_hash},
+                      sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
 def log_is_complete(path: Path, run: Run) -> bool:
-    """The log at ``path`` opens, is of ``run`` (scenario, controller, duration, mass scale) and has its end."""
+    """The log at ``path`` opens, is of ``run`` (scenario, controller, duration, mass scale, profile, seed) and
+    has its end."""
     from pipeline import open_log
 
     try:
@@ -77,7 +78,9 @@ def log_is_complete(path: Path, run: Run) -> bool:
             h = log.header
             ok = (h.scenario == run.scenario and h.controller == run.controller
                   and h.parameters.get("run_duration_s") == run.duration_s
-                  and (h.parameters.get("controller") or {}).get("model_mass_scale") == run.mass_scale)
+                  and (h.parameters.get("controller") or {}).get("model_mass_scale") == run.mass_scale
+                  and (h.parameters.get("plant") or {}).get("name") == run.profile
+                  and h.seed == (0 if run.seed is None else run.seed))
             return ok and any(e.kind == "end" for e in log.events())
     except (FbidError, OSError):
         return False
@@ -124,8 +127,7 @@ class Manifest:
 
     def store(self, run: Run, recorded: Mapping[str, Any]) -> dict[str, Any]:
         """Record ``run``'s new entry (its fingerprint, the run, ``recorded``) and save the manifest."""
-        entry = {"fingerprint": fingerprint(run, self.code), "scenario": run.scenario, "controller": run.controller,
-                 "duration_s": run.duration_s, "mass_scale": run.mass_scale, **recorded}
+        entry = {"fingerprint": fingerprint(run, self.code), **run.to_json(), **recorded}
         self.entries[run.stem] = entry
         write_text(self.path, json.dumps(clean_json(self.entries), indent=2, sort_keys=True))
         return entry

@@ -17,6 +17,7 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,17 @@ import numpy as np
 from ..scenarios import SCENARIOS, PlannedSource
 from .cache import Manifest
 from .experiments import FigureInputs, Measured
-from .plan import MASS_SCALES, MODEL_ERROR_SCENARIO, PUSH_SURVIVAL_S, Run, nominal_model_run, plan_runs
+from .plan import (
+    FULL,
+    MASS_SCALES,
+    MODEL_ERROR_SCENARIO,
+    PUSH_SURVIVAL_S,
+    QUICK,
+    Matrix,
+    Run,
+    nominal_model_run,
+    plan_runs,
+)
 from .pool import planned_job, pool, record_job, replay_job
 from .report import SCHEMA, build_results, write_figures, write_results
 
@@ -42,15 +53,23 @@ def _load() -> float | None:
         return None
 
 
-def _record_groups(todo: Sequence[Run]) -> list[list[Run]]:
-    """The runs to record as jobs: the controllers of a planned scenario (same run length) together, so
-    that one process plans it once (:class:`~sims.scenarios.PlannedSource`); the longest jobs first, so
-    that the pool's workers finish together."""
-    groups: dict[tuple[Any, ...], list[Run]] = {}
+def _record_groups(todo: Sequence[Run], jobs: int) -> list[list[Run]]:
+    """The runs to record as jobs. The runs of a planned motion (:class:`~sims.scenarios.PlannedSource`: the
+    stepping sweep, the crawl on every terrain) share its plan in a process, a shorter run taking the first part of
+    a longer one: they are dealt round robin, longest first, into ``jobs`` groups, each planning once. Every other
+    run is a job of its own. The longest jobs first, so that the pool's workers finish together."""
+    planned: dict[Any, list[Run]] = {}
+    groups: list[list[Run]] = []
     for run in todo:
-        planned = isinstance(SCENARIOS[run.scenario].motion, PlannedSource)
-        groups.setdefault((run.scenario, run.duration_s) if planned else (run.stem,), []).append(run)
-    return sorted(groups.values(), key=lambda g: -sum(r.duration_s for r in g))
+        motion = SCENARIOS[run.scenario].motion
+        if isinstance(motion, PlannedSource):
+            planned.setdefault(motion, []).append(run)
+        else:
+            groups.append([run])
+    for runs in planned.values():
+        runs = sorted(runs, key=lambda r: -r.duration_s)
+        groups += [g for g in (runs[k::jobs] for k in range(jobs)) if g]
+    return sorted(groups, key=lambda g: -sum(r.duration_s for r in g))
 
 
 def _record(workers: ProcessPoolExecutor, runs: Sequence[Run], logs: Path, say: Say,
@@ -67,7 +86,7 @@ def _record(workers: ProcessPoolExecutor, runs: Sequence[Run], logs: Path, say: 
             todo.append(run)
     say(f"recording {len(todo)} of {len(runs)} logs ({len(runs) - len(todo)} current, reused) with {jobs} jobs")
     futures = [(group, workers.submit(record_job, group, [str(logs / f"{r.stem}.mcap") for r in group]))
-               for group in _record_groups(todo)]
+               for group in _record_groups(todo, jobs)]
     for group, fut in futures:
         for run, r in zip(group, fut.result(), strict=True):
             log_info[run.stem] = {**manifest.store(run, r), "reused": False}
@@ -78,27 +97,30 @@ def _record(workers: ProcessPoolExecutor, runs: Sequence[Run], logs: Path, say: 
 
 def _replay(workers: ProcessPoolExecutor, runs: Sequence[Run], logs: Path, rep_dir: Path,
             duration_scale: float) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray]]:
-    """Replay every log (and the model-error study's extra replays); rebuild the planned base x-y."""
+    """Replay every log with the feasibility checks (the study runs in full: jumps and table kept; the model-error
+    study's extra replays); rebuild the planned base x-y of the balance scenario's study and no-push runs."""
     def log(stem: str) -> str:
         return str(logs / f"{stem}.mcap")
 
-    jobs: dict[str, Future] = {run.stem: workers.submit(replay_job, log(run.stem), str(rep_dir / f"{run.stem}.json"),
-                                                        str(rep_dir / f"{run.stem}.parquet"), None, True)
-                               for run in runs}
+    jobs: dict[str, Future] = {
+        run.stem: workers.submit(replay_job, log(run.stem), str(rep_dir / f"{run.stem}.json"),
+                                 str(rep_dir / f"{run.stem}.parquet") if run.study else None, None, run.study)
+        for run in sorted(runs, key=lambda r: -r.duration_s)}
     extra: dict[str, Future] = {}
-    if any(r.scenario == MODEL_ERROR_SCENARIO for r in runs):
+    if any(r.scenario == MODEL_ERROR_SCENARIO and r.mass_scale != 1.0 for r in runs):
         nominal = nominal_model_run(duration_scale)
         for s in MASS_SCALES:
-            wrong = Run(nominal.scenario, nominal.controller, nominal.duration_s, s)
+            wrong = replace(nominal, mass_scale=s)
             # the wrong-model log replayed with the true model: how far its feedforward was off
             extra[f"true_model:{s:g}"] = workers.submit(
                 replay_job, log(wrong.stem), str(rep_dir / f"{wrong.stem}_truemodel.json"),
-                str(rep_dir / f"{wrong.stem}_truemodel.parquet"), 1.0, False)
+                str(rep_dir / f"{wrong.stem}_truemodel.parquet"), 1.0, False, False)
             # the nominal log replayed with a wrong model: how the eq-17 force estimate degrades
             extra[f"wrong_model:{s:g}"] = workers.submit(
-                replay_job, log(nominal.stem), str(rep_dir / f"{nominal.stem}_replaymass{s:g}.json"), None, s, False)
+                replay_job, log(nominal.stem), str(rep_dir / f"{nominal.stem}_replaymass{s:g}.json"), None, s,
+                False, False)
     plans = {run.stem: workers.submit(planned_job, log(run.stem), str(rep_dir / f"{run.stem}.planned_base_xy.npy"))
-             for run in runs if SCENARIOS[run.scenario].balance is not None}
+             for run in runs if SCENARIOS[run.scenario].balance is not None and (run.study or run.push_N == 0)}
     replays = {stem: f.result() for stem, f in jobs.items()}
     planned = {stem: np.load(p) for stem, f in plans.items() if (p := f.result()) is not None}
     return replays, {k: f.result() for k, f in extra.items()}, planned
@@ -110,6 +132,7 @@ def evaluate(
     duration_scale: float = 1.0,
     *,
     scenarios: Sequence[str] | None = None,
+    matrix: Matrix | None = None,
     jobs: int | None = None,
     figures: bool = True,
     progress: Say | None = None,
@@ -124,7 +147,8 @@ def evaluate(
     logs.mkdir(parents=True, exist_ok=True)
     say = progress or (lambda msg: None)
     jobs = max(1, jobs if jobs is not None else min(2, os.cpu_count() or 1))
-    runs = plan_runs(duration_scale, scenarios)
+    matrix = matrix if matrix is not None else (FULL if duration_scale == 1.0 else QUICK)
+    runs = plan_runs(duration_scale, scenarios, matrix)
     with pool(jobs) as workers:
         t_rec = time.perf_counter()
         log_info, recorded = _record(workers, runs, logs, say, jobs)
@@ -146,6 +170,11 @@ def evaluate(
         "logs_reused": len(runs) - recorded,
         "mass_scales": list(MASS_SCALES),
         "push_survival_s": PUSH_SURVIVAL_S,
+        "matrix": {"seeds": {k: dict(v) for k, v in matrix.seeds.items()},
+                   "push_magnitudes_N": list(matrix.push_magnitudes_N),
+                   "push_directions": list(matrix.push_directions), "quadruped_s": matrix.quadruped_s},
+        "runs": len(runs),
+        "simulated_s": sum(r.duration_s for r in runs),
         "load_average_1min": {"start": load0, "end": _load()},
         "cpus": os.cpu_count(),
     }

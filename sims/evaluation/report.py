@@ -20,7 +20,7 @@ from .experiments.common import fmt
 
 __all__ = ["SCHEMA", "build_results", "results_markdown", "write_figures", "write_results"]
 
-SCHEMA = 1  # results.json layout version
+SCHEMA = 2  # results.json layout version (2: realistic keys, <exp>.ideal, seeds and distributions)
 
 
 def _replay_table(m: Measured) -> dict[str, Any]:
@@ -37,8 +37,36 @@ def _replay_table(m: Measured) -> dict[str, Any]:
             "max_jump_same_contacts": s["max_jump_same_contacts"],
             "underactuated_frames": s["underactuated_frames"],
             "max_cond_A": s["max_cond_A"],
+            "tau_ff_limited": s.get("tau_ff_limited"),
+            "checks": {k: v for k, v in (m.replays[run.stem].get("checks") or {}).items() if k != "ff_chatter_ratio"},
         }
     return rep
+
+
+def realism_table() -> dict[str, Any]:
+    """Per robot, the realistic profile's values (the preset, and per joint what they resolve to) and their
+    sources (:mod:`sims.plant.realism`): what ``results.md`` lists beside the results."""
+    import numpy as np
+
+    import sims.robots
+    from pipeline import RobotProfile
+
+    from ..plant.realism import PRESETS, SOURCES
+
+    out: dict[str, Any] = {}
+    for robot, presets in PRESETS.items():
+        prof = presets["realistic"]
+        rp = RobotProfile.from_spec(sims.robots.load(robot))
+        coulomb, viscous = prof.friction.per_joint(rp.effort_limit_Nm, rp.velocity_limit_radps)
+
+        def rng(a: np.ndarray) -> list[float]:
+            return [float(np.min(a)), float(np.max(a))]
+
+        out[robot] = {"realistic": prof.to_json(), "sources": SOURCES[robot],
+                      "resolved": {"effort_limit_Nm": rng(rp.effort_limit_Nm), "coulomb_friction_Nm": rng(coulomb),
+                                   "viscous_friction_Nms_per_rad": rng(viscous),
+                                   "encoder_resolution_rad": prof.sensors.resolution_rad}}
+    return out
 
 
 def build_results(m: Measured) -> dict[str, Any]:
@@ -52,10 +80,11 @@ def build_results(m: Measured) -> dict[str, Any]:
         if (entry := exp.results(m, res)) is not None:
             res[exp.key] = entry
     res["speed"] = {stem: {"realtime_factor": info.get("realtime_factor"), "wall_s": info.get("wall_s"),
-                           "simulated_s": info.get("simulated_s"), "reused": info.get("reused")}
+                           "cpu_s": info.get("cpu_s"), "simulated_s": info.get("simulated_s"),
+                           "reused": info.get("reused")}
                     for stem, info in m.log_info.items()}
-    res["logs"] = {run.stem: {"scenario": run.scenario, "controller": run.controller, "duration_s": run.duration_s,
-                              "mass_scale": run.mass_scale} for run in m.runs}
+    res["logs"] = {run.stem: run.to_json() for run in m.runs}
+    res["realism"] = realism_table()
     return res
 
 
@@ -89,6 +118,72 @@ def _speed_md(r: Mapping[str, Any]) -> list[str]:
             "not only ours; reused logs keep the speed measured when they were recorded).", ""]
 
 
+def _realism_md(r: Mapping[str, Any]) -> list[str]:
+    """The plant profiles' values and their sources (every number from ``results["realism"]``)."""
+    L = ["## Plant profiles", "",
+         "`realistic` (the headline) and `ideal` (the controller's model exactly: every effect off). A run's "
+         "seed draws its sensor noise, its model error and its physical variation (initial posture; the "
+         "stepping push's onset; the quadruped's terrain instance); the ideal profile's seeds vary the same "
+         "physical variation.", ""]
+    for robot, v in r.get("realism", {}).items():
+        p, res, src = v["realistic"], v["resolved"], v["sources"]
+        a, f, se, b, me = p["actuator"], p["friction"], p["sensors"], p["base"], p["model_error"]
+        rows = [
+            ("torque saturation", f"at the URDF effort limits ({fmt(res['effort_limit_Nm'][0])}-"
+                                  f"{fmt(res['effort_limit_Nm'][1])} N m), clamps logged", src["actuator.saturate"]),
+            ("actuator delay", f"{fmt(a['delay_s'])} s", src["actuator.delay_s"]),
+            ("actuator bandwidth", f"{fmt(a['bandwidth_hz'])} Hz, first order", src["actuator.bandwidth_hz"]),
+            ("joint friction", f"Coulomb {fmt(f['coulomb_fraction'])} x effort ({fmt(res['coulomb_friction_Nm'][0])}-"
+                               f"{fmt(res['coulomb_friction_Nm'][1])} N m), viscous {fmt(f['viscous_fraction'])} x "
+                               f"effort / velocity limit ({fmt(res['viscous_friction_Nms_per_rad'][0])}-"
+                               f"{fmt(res['viscous_friction_Nms_per_rad'][1])} N m s/rad)", src["friction"]),
+            ("joint sensors", f"{se['encoder_bits']}-bit encoders ({fmt(res['encoder_resolution_rad'])} rad), q noise "
+                              f"{fmt(se['q_noise_rad'])} rad, v noise {fmt(se['v_noise_radps'])} rad/s, torque "
+                              f"noise {fmt(se['torque_noise_fraction'])} x effort", src["sensors"]),
+            ("base state", f"{b['source']}: position {fmt(b['position_std_m'])} m, orientation "
+                           f"{fmt(b['orientation_std_rad'])} rad ({fmt(b['position_correlation_s'])} s), linear "
+                           f"velocity {fmt(b['linear_velocity_std_mps'])} m/s "
+                           f"({fmt(b['linear_velocity_correlation_s'])} s), angular velocity "
+                           f"{fmt(b['angular_velocity_std_radps'])} rad/s", src["base"]),
+            ("model error", f"per body mass +-{fmt(me['mass_fraction'])}, centre of mass +-{fmt(me['com_m'])} m, "
+                            f"inertia +-{fmt(me['inertia_fraction'])} (relative)", src["model_error"]),
+        ]
+        L += [f"### {robot}", "", "| effect | value | source |", "|---|---|---|",
+              *[f"| {name} | {val} | {why} |" for name, val, why in rows], ""]
+    return L
+
+
+def _feasibility_md(r: Mapping[str, Any]) -> list[str]:
+    """Per scenario, plant and controller: how many runs asked for what a robot cannot do (``results["replay"]``'s
+    checks, :mod:`~sims.evaluation.feasibility`), and how often the controller left eq 15 to stay in its limits."""
+    cells: dict[tuple[str, str, str], list[Any]] = {}
+    for stem, run in r.get("logs", {}).items():
+        rep = r["replay"].get(stem, {})
+        if run.get("mass_scale") != 1.0 or not rep.get("checks"):
+            continue
+        cells.setdefault((run["scenario"], run["profile"], run["controller"]), []).append(rep)
+    if not cells:
+        return []
+    L = ["## Feasibility of what the runs asked for", "",
+         "Per cell: runs, then runs (frames) with the applied torque beyond the URDF effort limit, with an eq-17 "
+         "predicted normal force that pulls, with a predicted force outside the friction cone; and frames where "
+         "the controller left eq 15 to stay within its limits (redistributed, or clamped where nothing "
+         "else was feasible). A claim resting on runs with such frames relied on forces or torques a robot could "
+         "not produce there: the cells say which. The centre of pressure is not checked here (per-foot moments "
+         "are not in the replay table).", "",
+         "| scenario | plant | controller | runs | torque over limit | pulling force | outside cone | eq 15 left "
+         "(frames) |", "|---|---|---|---|---|---|---|---|"]
+    for (scen, prof, ctrl), reps in sorted(cells.items()):
+        def count(key: str, reps: list[Any] = reps) -> str:
+            runs = sum(1 for x in reps if x["checks"][key])
+            return f"{runs} ({sum(x['checks'][key] for x in reps)})"
+
+        limited = sum((x.get("tau_ff_limited") or {}).get("frames") or 0 for x in reps)
+        L.append(f"| {scen} | {prof} | {ctrl} | {len(reps)} | {count('torque_over_limit_frames')} | "
+                 f"{count('pulling_frames')} | {count('outside_cone_frames')} | {limited} |")
+    return [*L, ""]
+
+
 def results_markdown(r: Mapping[str, Any]) -> str:
     """The side-by-side tables of ``results.json`` as Markdown: a section per experiment, speed, figures."""
     meta = r.get("meta", {})
@@ -97,8 +192,10 @@ def results_markdown(r: Mapping[str, Any]) -> str:
          f"{meta.get('logs_recorded')} logs recorded, {meta.get('logs_reused')} reused; "
          f"{fmt(meta.get('wall_s'), '.0f')} s wall). Tracking errors are RMS over the run of the left leg's "
          "flexion joints (rad); torques are RMS applied torques (N m). Ratios are ours / paper.", ""]
+    L += _realism_md(r)
     for exp in (e for e in EXPERIMENTS if e.key in r):
         L += exp.markdown(r[exp.key], r)
+    L += _feasibility_md(r)
     L += _speed_md(r)
     if r.get("figures"):
         L += ["## Figures", ""] + [f"- `{v}`" for v in r["figures"].values() if str(v).endswith(".png")] + [""]

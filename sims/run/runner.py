@@ -96,7 +96,9 @@ def controller_config(scenario: Scenario, controller: str, spec: RobotSpec, q0: 
         limits = ControlLimits(RobotProfile.from_spec(spec, model).effort_limit_Nm, mu=scenario.friction)
     return ControllerConfig(mode=mode, gains=gains, weights=weights, contact_mode=scenario.contact_mode,
                             mass_scale=mass_scale, body_inertias=body_inertias, limits=limits,
-                            balance=scenario.balance, control_dt=CONTROL_DT_NS * 1e-9)
+                            balance=scenario.balance, control_dt=CONTROL_DT_NS * 1e-9,
+                            reference_leak_s=scenario.reference_leak_s,
+                            balance_reference=scenario.balance_reference)
 
 
 def initial_state(spec: RobotSpec, ref: Reference, sink_m: float, joint_offset_rad: np.ndarray | None = None,
@@ -189,6 +191,8 @@ def _controller_json(controller: str, config: ControllerConfig, joint_names: tup
         "model_mass_scale": mass_scale,
         "gain_scale": gain_scale,
         "balance": None if config.balance is None else {"kp": config.balance.kp, "kd": config.balance.kd},
+        "reference_leak_s": config.reference_leak_s,
+        "balance_reference": config.balance_reference,
         "limits": None if config.limits is None else config.limits.to_json(joint_names),
     }
     if config.body_inertias is not None:

@@ -4,24 +4,26 @@
 - ``biped_squat_fast``: the same trajectories 5x faster (2 Hz, 3 s);
 - ``biped_knee_sparing``: a 2 Hz squat for 6 s; controllers ``pdff`` (W = I) and ``pdff_weighted``
   (weight 1e-5 on the left knee);
-- ``biped_stepping``: eq 19-20 balance, a 3 s stepping pattern (double, right, double, left) with a
-  2 Hz squat superimposed and a 200 N, 150 ms lateral push on the base every 5 s from 4 s; 15 s.
+- ``biped_stepping``: eq 19-20 balance for both controllers, a 3 s stepping pattern (double, right, double,
+  left) with a 2 Hz squat superimposed and a 200 N, 150 ms lateral push on the base every 5 s from 4 s; 15 s.
 
-``biped_stepping``, measured (PD+FF; pushes at 4, 9, 14 s toward -y, the robot's right): no fall in
-15 s, all 18 contact switches, base x-y RMS tracking error 0.022 m (0.005 m before the first push,
-0.0055 m over 15 s without pushes), largest base tilt 0.097 rad (after the 14 s push); 20 s (4
-pushes, 25 switches) also stands. PD only falls at 6.0 s (6.5 s without pushes). What made the
-earlier version (base gains 10/6, no orientation rows, PD around a reference integrated from
-``qdd_d``, ``shift_fraction`` 0.6) fall at 8.2 s even without pushes:
+``biped_stepping``: both controllers get the balance task (the fair ablation of the feedforward, issue 14): eq
+19-20 gives ``qdd_d``, which PD+FF realises through the inverse dynamics, and both controllers' PD tracks the plan
+corrected by the same task at the position level (``balance_reference``: the joint motion that moves the base by
+the task's position and velocity errors with the feet kept), so the feedforward is the only difference. A PD
+reference integrated from ``qdd_d`` (``reference_leak_s``) was measured and rejected: on the ideal plant without
+pushes PD only fell at 2.4-3.4 s with it (0.2-2 s leaks) against 6.5 s without, PD+FF at 4.3 s against none in 10 s.
+The evaluation sweeps one push per run (magnitudes, both lateral directions, the onset over one stepping period:
+:mod:`sims.evaluation.plan`); the registry's 15 s run keeps three 200 N pushes toward -y for ``fbid-sim run``.
+Measured earlier (the PD on the plan, PD+FF; pushes at 4, 9, 14 s toward -y): no fall in 15 s, base x-y RMS
+tracking error 0.022 m; what made an earlier version fall at 8.2 s without pushes:
 
 - the base orientation was free (eq 19 acts on x-y only): the tilt grew 0.03 rad at 3.3 s, 0.12 at
   5.8 s, 0.2 at 6.8 s, so the swing foot (0.2 m from the stance foot) landed early or late by
   ~2 cm, the feet slipped and it fell. Three orientation rows (15/8, :class:`BalanceGains`) keep
   the tilt below 0.015 rad without pushes;
-- the PD reference integrated from ``qdd_d`` (0.5 s leak) made stiffer x-y gains unstable (50/14:
-  fall at 3.7 s, 100/20: 2.4 s, with the orientation rows too); with the PD on the plan 50/14 is
-  stable. 10/6 (3.2 rad/s, slower than the pendulum's 3.6 rad/s) let the base overshoot 4 cm
-  outward in single support, the centre of pressure at 12 mm from the sole's edge.
+- 10/6 x-y gains (3.2 rad/s, slower than the pendulum's 3.6 rad/s) let the base overshoot 4 cm
+  outward in single support, the centre of pressure at 12 mm from the sole's edge; 50/14 hold it.
 
 The pushes are at the edge of ankle-strategy balance, so their direction decides: CoM 0.77 m high
 (omega = 3.57 rad/s), 200 N / 60 kg = 3.3 m/s^2 for 0.15 s; even with the centre of pressure at the
@@ -32,7 +34,8 @@ swing foot cannot be held without a step); 0.128 m forward and 0.112 m backward 
 the ankle, sole from -0.09 to +0.15 m around it). A 5 s push period on a 3 s pattern puts each push
 2 s later in the pattern: 4 s is double support as the right foot touches down (CoM over the left
 foot), 9 s double support mid-shift toward the left (moving +y at 0.18 m/s), 14 s right single
-support. Toward -y each is on the side with margin. Measured otherwise: +y first, alternating, falls
+support. Toward -y each is on the side with margin. Measured otherwise (the earlier design: ideal plant,
+no limits, the PD on the plan): +y first, alternating, falls
 at 5.7 s (4 s push outward over the left foot while the right foot has just landed); -y first,
 alternating, at 10.2 s (the +y push mid-shift: 0.18 m less the 0.05 m the shift's speed adds to the
 capture point); forward at 4 s falls at 5.4 s. The 14 s push (outward in single support) is the
@@ -125,10 +128,11 @@ BIPED_SCENARIOS: dict[str, Scenario] = {
                Squat(2.0, KNEE_SPARING_SQUAT, knee_extension=False), controllers=("pdff", "pdff_weighted"),
                weights={"l_knee_flex": 1e-5}),
         _biped("biped_stepping",
-               "eq 19-20 balance (base x-y + orientation); stepping (double, right, double, left) every "
-               "3 s, 2 Hz squat, 200 N / 150 ms push toward -y every 5 s from 4 s",
+               "eq 19-20 balance (base x-y + orientation; both controllers' PD on the balance-corrected plan); "
+               "stepping (double, right, double, left) every 3 s, 2 Hz squat, 200 N / 150 ms push toward -y every "
+               "5 s from 4 s",
                15.0, Stepping(StepPattern(period_s=3.0, squat_hz=2.0, squat_m=0.01, lift_m=0.04, shift_fraction=0.45)),
-               balance=BalanceGains(kp=50.0, kd=14.0, orientation_kp=15.0, orientation_kd=8.0),
+               balance=BalanceGains(kp=50.0, kd=14.0, orientation_kp=15.0, orientation_kd=8.0), balance_reference=True,
                # lateral, always toward -y (the robot's right): see the module docstring for why
                pushes=PushSchedule(force_N=(0.0, -200.0, 0.0), duration_s=0.15, period_s=5.0, first_s=4.0,
                                    alternate=False)),

@@ -60,7 +60,9 @@ class PlannedSource:
     A plan costs seconds (inverse kinematics at every frame) and depends only on the source, the robot,
     the control period and the horizon, not on the controller: the last :data:`PLAN_CACHE_SIZE` plans are
     kept (read-only) and given to every run that asks for the same one (the controllers of a scenario, the
-    evaluation's runs recorded in one process). A subclass is a frozen dataclass (hashable, immutable).
+    evaluation's runs recorded in one process); a shorter run of a source planned longer gets the first part of
+    that plan (:meth:`PlannedMotion.first`: the same bit for bit as planning it, since the plan does not depend on
+    its length). A subclass is a frozen dataclass (hashable, immutable).
     """
 
     def plan(self, spec: RobotSpec, model: RobotModel, dt_s: float, duration_s: float) -> PlannedMotion:
@@ -68,8 +70,13 @@ class PlannedSource:
 
     def __call__(self, spec: RobotSpec, model: RobotModel, control_dt_s: float, duration_s: float,
                  horizon_s: float) -> PlannedMotion:
-        key = (self, json.dumps(spec.to_dict(), sort_keys=True), model.mass_scale, control_dt_s, horizon_s)
+        base = (self, json.dumps(spec.to_dict(), sort_keys=True), model.mass_scale, control_dt_s)
+        key = (*base, horizon_s)
         plan = _PLANS.pop(key, None)
+        if plan is None:  # a longer plan of the same source starts with this one (PlannedMotion.first)
+            longer = [k for k in _PLANS if k[:-1] == base and k[-1] > horizon_s]
+            if longer:
+                plan = _PLANS[max(longer, key=lambda k: k[-1])].first(horizon_s + control_dt_s)
         if plan is None:
             plan = self.plan(spec, model, control_dt_s, horizon_s + control_dt_s)
         _PLANS[key] = plan  # (the most recent last)
@@ -139,12 +146,17 @@ class Variation:
         return self.joint_rad > 0 or self.base_m > 0 or self.push_onset_s > 0
 
     def draw(self, seed: int, n_joints: int) -> dict[str, Any]:
-        """This seed's draw: ``{"joint_rad": (n,) list, "base_xy_m": [2], "push_delay_s": float}``."""
+        """This seed's draw: ``{"push_delay_s": float, "joint_rad": (n,) list, "base_xy_m": [2]}`` (the push delay
+        first, so it does not depend on the robot: :meth:`push_delay_s`)."""
         rng = np.random.default_rng([seed, VARIATION_STREAM])
+        delay = float(self.push_onset_s * rng.uniform(0.0, 1.0))
         u = rng.uniform(-1.0, 1.0, n_joints + 2)
-        return {"joint_rad": (self.joint_rad * u[:n_joints]).tolist(),
-                "base_xy_m": (self.base_m * u[n_joints:]).tolist(),
-                "push_delay_s": float(self.push_onset_s * rng.uniform(0.0, 1.0))}
+        return {"push_delay_s": delay, "joint_rad": (self.joint_rad * u[:n_joints]).tolist(),
+                "base_xy_m": (self.base_m * u[n_joints:]).tolist()}
+
+    def push_delay_s(self, seed: int) -> float:
+        """The first push's delay this seed draws (s): the same as :meth:`draw`'s."""
+        return self.draw(seed, 0)["push_delay_s"]
 
     def to_json(self) -> dict[str, float]:
         return {"joint_rad": self.joint_rad, "base_m": self.base_m, "push_onset_s": self.push_onset_s}
@@ -199,6 +211,12 @@ class Scenario:
     contact_mode: str = "point"  # the paper: 4 point contacts per foot (rank-deficient J_C, reduced by SVD)
     weights: Mapping[str, float] = field(default_factory=dict)  # for controller "pdff_weighted"
     balance: BalanceGains | None = None
+    # eq 19-20 only: the PD's reference integrated from qdd_d, pulled to the plan with this time constant (0: the PD
+    # tracks the plan); PD only reaches the balance task through it (ControllerConfig.reference_leak_s)
+    reference_leak_s: float = 0.0
+    # eq 19-20 only: the PD tracks the plan corrected by the balance task at the position level (both controllers:
+    # the task reaches PD only through its reference; ControllerConfig.balance_reference)
+    balance_reference: bool = False
     pushes: PushSchedule | None = None
     fall: FallCriteria = field(default_factory=FallCriteria)
     ground_sink_m: float = 0.002
@@ -264,6 +282,8 @@ class Scenario:
             "contact_mode": self.contact_mode,
             "weights": dict(self.weights),
             "balance": None if self.balance is None else self.balance.to_json(),
+            "reference_leak_s": self.reference_leak_s,
+            "balance_reference": self.balance_reference,
             "pushes": None if self.pushes is None else self.pushes.to_json(),
             "fall": self.fall.to_json(),
             "seed": self.seed,

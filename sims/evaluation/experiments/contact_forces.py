@@ -38,7 +38,7 @@ def _steady(m: Measured, stems: list[str]) -> set[str]:
 
 def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any]:
     rep = res["replay"]
-    nominal = [r.stem for r in m.runs if r.mass_scale == 1.0]
+    nominal = [r.stem for r in m.runs if r.study and r.mass_scale == 1.0]  # seed 0 of each profile
     ff_err = [rep[s]["tau_ff_max_error_Nm"] for s in nominal if rep[s]["tau_ff_max_error_Nm"] is not None]
     cf = {s: rep[s]["contact_force_error_rms_N"] for s in nominal
           if all(v is not None for v in rep[s]["contact_force_error_rms_N"].values())}

@@ -44,7 +44,7 @@ def _input_jump_fraction(table: Path, log: str | Path) -> float | None:
 def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any]:
     rep = res["replay"]
     cont = {}
-    for s in (r.stem for r in m.runs if r.mass_scale == 1.0):
+    for s in (r.stem for r in m.runs if r.study and r.mass_scale == 1.0):  # seed 0 of each profile
         jumps = rep[s]["jump_events"]
         v = cont[s] = {**rep[s]["max_jump_same_contacts"], "unexplained": jumps.get("unexplained", 0),
                        "contact_switch": jumps.get("contact_switch", 0), "q_only": jumps.get("q_only", 0),

@@ -19,18 +19,20 @@ from .common import (
     Experiment,
     FigureInputs,
     Measured,
+    claim,
     claims_md,
     factor,
     fmt,
-    no_fall_claim,
+    profile_entries,
     ratio,
-    scenario_entry,
+    seed_entry,
+    spread,
 )
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["EXPERIMENT", "PAPER", "SPARING_JOINTS", "WHY", "knee_sparing_rms", "knee_sparing_torques"]
+__all__ = ["EXPERIMENT", "PAPER", "SPARING_JOINTS", "knee_sparing_rms", "knee_sparing_torques"]
 
 KEY = "biped_knee_sparing"
 SPARING_JOINTS = {"l_knee": "l_knee_flex", "l_ankle": "l_ankle_flex", "r_hip": "r_hip_flex", "r_knee": "r_knee_flex"}
@@ -38,53 +40,92 @@ PAPER: dict[str, Any] = {
     # weighted / W = I RMS torque: the left knee 3.0x lower, the others 1.9x, 2.4x, 1.7x higher
     "torque_ratio_weighted_over_identity": {"l_knee": 1 / 3.0, "l_ankle": 1.9, "r_hip": 2.4, "r_knee": 1.7},
 }
-WHY = (
-    "Same direction for all four joints the paper names: the spared left knee's torque drops, the left "
-    "ankle, right hip and right knee take more. The ratios differ (our knee drops more; the right hip "
-    "takes more, the left ankle less): the redistribution depends on the leg geometry, the feet and the "
-    "mass distribution, which are ours, not Sarcos'.")
 CONTROLLERS = ("pdff", "pdff_weighted")
+_SERIES = {"torque_ratio_weighted_over_identity": "rms_torque_Nm", "ff_ratio_weighted_over_identity": "rms_tau_ff_Nm"}
+_TO_PAPER = {"torque_ratio_weighted_over_identity": "ratio_to_paper", "ff_ratio_weighted_over_identity":
+             "ff_ratio_to_paper"}
+
+
+def _per_seed(m: Measured, profile: str, seed: int) -> dict[str, Any] | None:
+    e = seed_entry(m, KEY, profile, seed)
+    if e is None:
+        return None
+    mm = {c: m.replay(r)["metrics"] for c in CONTROLLERS if (r := m.run_of(KEY, c, profile, seed)) is not None}
+    e["rms_rad"] = {c: mm[c]["rms_tracking_rad"] for c in CONTROLLERS}
+    for series in ("rms_torque_Nm", "rms_tau_ff_Nm", "rms_tau_fb_Nm"):
+        e[series] = {c: mm[c][series] for c in CONTROLLERS}
+    pr = PAPER["torque_ratio_weighted_over_identity"]
+    for key, series in _SERIES.items():
+        rt = e[series]
+        e[key] = {k: ratio(rt["pdff_weighted"][j], rt["pdff"][j]) for k, j in SPARING_JOINTS.items()}
+        e[_TO_PAPER[key]] = {k: ratio(e[key][k], pr[k]) for k in SPARING_JOINTS}
+    e["knee_ff_lower"] = (e["ff_ratio_weighted_over_identity"]["l_knee"] or 2.0) < 1
+    e["knee_torque_lower"] = (e["torque_ratio_weighted_over_identity"]["l_knee"] or 2.0) < 1
+    for k in ("l_ankle", "r_hip", "r_knee"):
+        e[f"{k}_ff_higher"] = (e["ff_ratio_weighted_over_identity"][k] or 0.0) > 1
+        e[f"{k}_torque_higher"] = (e["torque_ratio_weighted_over_identity"][k] or 0.0) > 1
+    e["neither_falls"] = not any(e["fell"].values())
+    return e
 
 
 def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
-    mm = {c: m.metrics(KEY, c) for c in CONTROLLERS}
-    if not all(mm.values()):
+    per = profile_entries(m, KEY, lambda profile, seed: _per_seed(m, profile, seed))
+    if "realistic" not in per:
         return None
-    e = scenario_entry(m, KEY)
-    e["rms_rad"] = {c: mm[c]["rms_tracking_rad"] for c in CONTROLLERS}  # type: ignore[index]
-    e["rms_torque_Nm"] = {c: mm[c]["rms_torque_Nm"] for c in CONTROLLERS}  # type: ignore[index]
-    rt = e["rms_torque_Nm"]
-    r = {k: ratio(rt["pdff_weighted"][j], rt["pdff"][j]) for k, j in SPARING_JOINTS.items()}
-    e["torque_ratio_weighted_over_identity"] = r
+    e = {"scenario": KEY, "controllers": list(CONTROLLERS), **per["realistic"]}
+    if "ideal" in per:
+        e["ideal"] = per["ideal"]
     e["paper"] = PAPER
-    pr = PAPER["torque_ratio_weighted_over_identity"]
-    e["ratio_to_paper"] = {k: ratio(r[k], pr[k]) for k in r}
-    e["claims"] = {
-        "weighted_knee_torque_lower": {"statement": "the spared left knee's RMS torque is lower with the weight",
-                                       "paper": True, "ours": r["l_knee"] is not None and r["l_knee"] < 1},
-        **{f"{k}_torque_higher": {"statement": f"{SPARING_JOINTS[k]} takes more torque with the weight",
-                                  "paper": True, "ours": r[k] is not None and r[k] > 1}
-           for k in ("l_ankle", "r_hip", "r_knee")},
-        "neither_falls": no_fall_claim("both weightings complete the squat", e["fell"]),
-    }
+    for entry in (e, e.get("ideal")):
+        if entry is None:
+            continue
+        d = entry["distribution"]
+        entry["claims"] = {
+            "weighted_knee_ff_lower": claim("the spared left knee's RMS feedforward is lower with the weight", True,
+                                            d.get("knee_ff_lower")),
+            "weighted_knee_torque_lower": claim("the spared left knee's RMS applied torque (feedforward + PD) is "
+                                                "lower with the weight", True, d.get("knee_torque_lower")),
+            **{f"{k}_ff_higher": claim(f"{SPARING_JOINTS[k]} takes more feedforward with the weight", True,
+                                       d.get(f"{k}_ff_higher")) for k in ("l_ankle", "r_hip", "r_knee")},
+            **{f"{k}_torque_higher": claim(f"{SPARING_JOINTS[k]} takes more applied torque with the weight", True,
+                                           d.get(f"{k}_torque_higher")) for k in ("l_ankle", "r_hip", "r_knee")},
+            "neither_falls": claim("both weightings complete the squat", True, d.get("neither_falls")),
+        }
     return e
+
+
+def _why(e: Mapping[str, Any]) -> str:
+    ff, tq = e["ff_ratio_weighted_over_identity"], e["torque_ratio_weighted_over_identity"]
+    fb = e["rms_tau_fb_Nm"]["pdff_weighted"]["l_knee_flex"]
+    text = (f"The weight acts on the feedforward (eq 16): the spared left knee's feedforward is {factor(ff['l_knee'])}"
+            f" (median of {len(e['seeds'])} seeds), its applied torque {factor(tq['l_knee'])}, because the PD "
+            f"feedback ({fmt(fb, '.1f')} N m RMS at the spared knee) still holds the knee on its trajectory: the "
+            "applied-torque ratio measures the gains as much as the weights. The paper compares the torques "
+            f"({factor(e['paper']['torque_ratio_weighted_over_identity']['l_knee'])} at the knee).")
+    text += (" The other joints take the knee's share; the redistribution depends on the leg geometry, the feet and "
+             "the mass distribution, which are ours, not Sarcos'.")
+    return text
 
 
 def markdown(e: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
     p = e["paper"]["torque_ratio_weighted_over_identity"]
+    d = e["distribution"]
+    i = e.get("ideal")
     L = ["## Knee-sparing weights, eq 16 (Fig. 6-7)", "",
-         "| joint | RMS torque W = I (N m) | weighted (N m) | ours weighted / W = I | paper | ratio to paper |",
-         "|---|---|---|---|---|---|"]
+         f"Weighted / W = I, median (range) over {len(e['seeds'])} seeds realistic, "
+         f"{len(i['seeds']) if i else 0} ideal.", "",
+         "| joint | feedforward, realistic | feedforward, ideal | applied torque, realistic | applied torque, ideal "
+         "| paper (torque) |", "|---|---|---|---|---|---|"]
     for k, j in SPARING_JOINTS.items():
-        ours = e["torque_ratio_weighted_over_identity"][k]
-        L.append(f"| {j} | {fmt(e['rms_torque_Nm']['pdff'][j], '.1f')} | "
-                 f"{fmt(e['rms_torque_Nm']['pdff_weighted'][j], '.1f')} | {fmt(ours, '.2f')} "
-                 f"({factor(ours)}) | {p[k]:.2f} ({factor(p[k])}) | {fmt(e['ratio_to_paper'][k], '.2f')} |")
+        ideal = [spread(i["distribution"][key][k], ".2f") for key in _SERIES] if i else ["n/a", "n/a"]
+        L.append(f"| {j} | {spread(d['ff_ratio_weighted_over_identity'][k], '.2f')} | {ideal[1]} | "
+                 f"{spread(d['torque_ratio_weighted_over_identity'][k], '.2f')} | {ideal[0]} | "
+                 f"{fmt(p[k], '.2f')} ({factor(p[k])}) |")
     tr = e["rms_rad"]
     L.append(f"| tracking RMS hip/knee/ankle (rad), W = I vs weighted | "
-             f"{' / '.join(fmt(tr['pdff'][JOINTS[j]]) for j in JOINTS)} | "
-             f"{' / '.join(fmt(tr['pdff_weighted'][JOINTS[j]]) for j in JOINTS)} | | | |")
-    return [*L, *claims_md(e["claims"]), "", "Why it differs: " + WHY, ""]
+             f"{' / '.join(fmt(tr['pdff'][JOINTS[j]]) for j in JOINTS)} | | "
+             f"{' / '.join(fmt(tr['pdff_weighted'][JOINTS[j]]) for j in JOINTS)} | | |")
+    return [*L, *claims_md(e["claims"]), "", "Why it differs: " + _why(e), ""]
 
 
 def knee_sparing_torques(runs: Mapping[str, str | Path], joints: Sequence[str] = tuple(SPARING_JOINTS.values()),

@@ -1,8 +1,9 @@
 """Model error: the controller's link masses off by +-10% and +-20% (not in the paper).
 
-The slow squat with PD+FF whose controller model has its link masses x 0.8, 0.9, 1.1, 1.2 (the plant
-keeps the true ones). Per mass scale: tracking, falls, the feedforward's share, the feedback torque,
-the feedforward's error against the true model's eq-15 torque (the log replayed with
+The slow squat with PD+FF on the ideal plant (seed 0) whose controller model has its link masses x 0.8, 0.9, 1.1,
+1.2 (the plant keeps the true ones): a uniform scale is a pure gain error of the feedforward (the realistic
+profile's per-body errors are not: see the slow squat). Per mass scale: tracking, falls, the feedforward's share,
+the feedback torque, the feedforward's error against the true model's eq-15 torque (the log replayed with
 ``model_mass_scale=1``), and how eq 17's force estimate degrades when the nominal log is replayed with
 the wrong model.
 """
@@ -63,7 +64,7 @@ def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
                           "mass_scales": scales, "rms_rad": {}, "fell": {}, "ff_share": {},
                           "rms_tau_fb_Nm": {}, "ff_error_rms_Nm": {}, "replay_wrong_model": {}}
     for s in scales:
-        run = Run(MODEL_ERROR_SCENARIO, MODEL_ERROR_CONTROLLER, d, s)
+        run = Run(MODEL_ERROR_SCENARIO, MODEL_ERROR_CONTROLLER, d, s, profile="ideal", seed=0)
         mm = m.replays[run.stem]["metrics"]
         k = f"{s:g}"
         me["rms_rad"][k] = select(mm["rms_tracking_rad"], JOINTS)
@@ -72,8 +73,9 @@ def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
         joints = list(mm["rms_torque_Nm"])
         me["rms_tau_fb_Nm"][k] = _rms_difference_Nm(pd.read_parquet(m.replay_dir / f"{run.stem}.parquet"), joints,
                                                     "", "ff")
-        if s == 1.0:
-            me["ff_error_rms_Nm"][k] = 0.0
+        if s == 1.0:  # the controller's model is the true one: its own replay is the true model's
+            me["ff_error_rms_Nm"][k] = _rms_difference_Nm(pd.read_parquet(m.replay_dir / f"{run.stem}.parquet"),
+                                                          joints, "id", "ff")
             me["replay_wrong_model"][k] = {"contact_force_error_rms_N":
                                            res["replay"][run.stem]["contact_force_error_rms_N"]}
             continue
@@ -81,7 +83,7 @@ def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
                                                       joints, "id", "ff")
         me["replay_wrong_model"][k] = {
             "contact_force_error_rms_N": m.extra[f"wrong_model:{k}"]["summary"]["contact_force_error_rms_N"]}
-    pd_rms = res.get("biped_squat_slow", {}).get("rms_rad", {}).get("pd")
+    pd_rms = res.get("biped_squat_slow", {}).get("ideal", {}).get("rms_rad", {}).get("pd")
     me["pd_rms_rad"] = pd_rms
     me["claims"] = _claims(me, pd_rms)
     me["worst_rms_rad"] = max((me["rms_rad"][f"{s:g}"][j] for s in MASS_SCALES for j in JOINTS), default=None)

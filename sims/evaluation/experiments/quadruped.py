@@ -3,7 +3,9 @@
 Stiff PD vs compliant PD + eq-15 feedforward on flat ground, an obstacle field and a rock board
 (``quadruped_flat``, ``quadruped_obstacles``, ``quadruped_rockboard``). The paper reports no numbers,
 only that with low gains the feedforward is the main contributor to the torque and the robot walks
-rough terrain it does not perceive.
+rough terrain it does not perceive. Ours per terrain, controller and plant profile over seeds (each seed its own
+terrain instance): distance walked, falls, the feedforward's share and how much it chatters (RMS of its second
+difference over its RMS, :func:`~sims.evaluation.feasibility.chatter_ratio`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import numpy as np
 
 from ...scenarios import SCENARIOS
 from ..figures import LABEL, fall_time, new_figure, read_run
-from .common import Experiment, FigureInputs, Measured, claims_md, fmt, rms_over_joints
+from ..plan import PROFILES, Run
+from .common import Experiment, FigureInputs, Measured, aggregate, claim, claims_md, rms_over_joints, spread
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -32,15 +35,19 @@ WHY = (
     "The paper shows (Fig. 11) that with low-gain PD + inverse dynamics the feedforward is the main "
     "contributor to the torque on LittleDog; ours is a LittleDog-size model in simulation with the crawl "
     "of sims.control.gaits. The terrain is unperceived (the plan believes the ground flat), as in the paper.")
-NOT_TERRAINS = ("paper", "claims")  # the entry's keys that are not a terrain scenario
+NOT_TERRAINS = ("paper", "claims", "ideal")  # the entry's keys that are not a terrain scenario
+CHATTER_JOINT = "fl_knee_flex"  # the joint of Fig. 11 (the issue's chatter measurement)
 
 
 def terrains(entry: Mapping[str, Any]) -> list[str]:
-    """The terrain scenarios of the results entry (its other keys are the paper's numbers and the claims)."""
+    """The terrain scenarios of the results entry (its other keys are the paper's numbers, the claims, ideal)."""
     return [s for s in entry if s not in NOT_TERRAINS]
 
 
-def _per_run(m: Measured, scen: str, c: str, mm: Mapping[str, Any]) -> dict[str, Any]:
+def _per_run(m: Measured, run: Run) -> dict[str, Any]:
+    rep = m.replay(run)
+    mm, ch = rep["metrics"], rep.get("checks") or {}
+    chatter = [v for v in (ch.get("ff_chatter_ratio") or {}).values() if v is not None]
     return {
         "duration_s": mm["duration_s"],
         "distance_m": (mm["base_displacement_m"] or [0.0])[0],
@@ -48,64 +55,100 @@ def _per_run(m: Measured, scen: str, c: str, mm: Mapping[str, Any]) -> dict[str,
         "fall_time_s": mm["fall_time_s"],
         "rms_rad": rms_over_joints(mm["rms_tracking_rad"]),
         "ff_share": mm["ff_share"],
+        "ff_chatter_ratio": (ch.get("ff_chatter_ratio") or {}).get(CHATTER_JOINT),
+        "ff_chatter_ratio_median_joint": float(np.median(chatter)) if chatter else None,
         "contact_switches": mm["events"].get("contact_switch", 0),
         "stumbles": mm["events"].get("stumble", 0),
         "slips": mm["events"].get("slip", 0),
-        "realtime_factor": m.log_info.get(f"{scen}_{c}", {}).get("realtime_factor"),
+        "torque_clamp_episodes": mm["events"].get("torque_clamp_start", 0),
+        "realtime_factor": m.log_info.get(run.stem, {}).get("realtime_factor"),
     }
 
 
-def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
-    quad: dict[str, Any] = {}
-    for scen, sc in SCENARIOS.items():
-        if sc.robot != "quadruped":
-            continue
-        for c in sc.controllers:
-            if mm := m.metrics(scen, c):
-                quad.setdefault(scen, {})[c] = _per_run(m, scen, c, mm)
-    if not quad:
+def _terrain(m: Measured, scen: str, profile: str) -> dict[str, Any] | None:
+    """One terrain under one profile: per controller, the aggregate over seeds (terrain instances)."""
+    seeds = m.seeds(scen, profile)
+    per_seed = []
+    for seed in seeds:
+        runs = {c: m.run_of(scen, c, profile, seed) for c in SCENARIOS[scen].controllers}
+        per_seed.append({c: _per_run(m, r) for c, r in runs.items() if r is not None})
+    if not per_seed:
         return None
-    terr = list(quad)
-    quad["paper"] = PAPER
+    med, dist = aggregate(per_seed)
+    return {**med, "seeds": seeds, "distribution": dist}
+
+
+def _claims(quad: Mapping[str, Any]) -> dict[str, Any]:
+    terr = terrains(quad)
 
     def ff_share(s: str) -> float:
         return quad.get(s, {}).get("pdff", {}).get("ff_share") or 0
 
-    quad["claims"] = {
+    falls = {"count": sum(quad[s]["distribution"]["pdff"]["fell"]["count"] for s in terr if "pdff" in quad[s]),
+             "n": sum(quad[s]["distribution"]["pdff"]["fell"]["n"] for s in terr if "pdff" in quad[s])}
+    return {
         "ff_main_contributor": {"statement": "with PD+FF the feedforward carries most of the torque "
-                                             "(ff share > 0.5) on every terrain", "paper": True,
+                                             "(median ff share > 0.5) on every terrain", "paper": True,
                                 "ours": all(ff_share(s) > 0.5 for s in terr)},
         "ff_main_contributor_flat": {"statement": "with PD+FF the feedforward carries most of the torque "
-                                                  "(ff share > 0.5) on flat ground", "paper": True,
+                                                  "(median ff share > 0.5) on flat ground", "paper": True,
                                      "ours": ff_share("quadruped_flat") > 0.5},
-        "pdff_walks_every_terrain": {"statement": "compliant PD+FF walks every terrain without falling",
-                                     "paper": True, "ours": all(not quad[s]["pdff"]["fell"] for s in terr
-                                                                if "pdff" in quad[s])},
+        "pdff_walks_every_terrain": claim("compliant PD+FF walks every terrain instance without falling", True,
+                                          {"count": falls["n"] - falls["count"], "n": falls["n"]}),
     }
+
+
+def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
+    per: dict[str, dict[str, Any]] = {p: {} for p in PROFILES}
+    for scen, sc in SCENARIOS.items():
+        if sc.robot != "quadruped":
+            continue
+        for p in PROFILES:
+            if (t := _terrain(m, scen, p)) is not None:
+                per[p][scen] = t
+    if not per["realistic"]:
+        return None
+    quad: dict[str, Any] = dict(per["realistic"])
+    quad["paper"] = PAPER
+    quad["claims"] = _claims(quad)
+    if per["ideal"]:
+        quad["ideal"] = {**per["ideal"], "claims": _claims(per["ideal"])}
     return quad
 
 
-def markdown(q: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
-    L = ["## Quadruped crawl over unperceived terrain (Fig. 11)", "",
-         "| terrain | controller | run (s) | distance (m) | falls at (s) | joint RMS (rad) | ff share | "
-         "contact switches | stumbles | slips | sim speed (x real time) |",
-         "|---|---|---|---|---|---|---|---|---|---|---|"]
+def _rows(q: Mapping[str, Any], profile: str) -> list[str]:
+    L = []
     for s in terrains(q):
-        for c, v in q[s].items():
-            L.append(f"| {s.removeprefix('quadruped_')} | {c} | {fmt(v['duration_s'], '.1f')} | "
-                     f"{fmt(v['distance_m'], '.3f')} | {fmt(v['fall_time_s'], '.2f') if v['fell'] else 'no fall'} | "
-                     f"{fmt(v['rms_rad'])} | {fmt(v['ff_share'], '.2f')} | {v['contact_switches']} | "
-                     f"{v['stumbles']} | {v['slips']} | {fmt(v['realtime_factor'], '.2f')} |")
-    L += ["", "pd is stiff PD only (its ff share is 0 by construction); pdff is 4x softer PD + eq-15 feedforward. "
+        d = q[s]["distribution"]
+        for c in d:
+            v = d[c]
+            fell = v["fell"]
+            falls = f"{fell['count']}/{fell['n']}" + (f" at {spread(v.get('fall_time_s'), '.1f')} s"
+                                                      if fell["count"] else "")
+            L.append(f"| {s.removeprefix('quadruped_')} | {profile} | {c} | {spread(v['distance_m'])} | {falls} | "
+                     f"{spread(v['ff_share'], '.2f')} | {spread(v.get('ff_chatter_ratio'), '.2f')} | "
+                     f"{spread(v['stumbles'], '.0f')} | {spread(v['slips'], '.0f')} | "
+                     f"{spread(v['torque_clamp_episodes'], '.0f')} |")
+    return L
+
+
+def markdown(q: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
+    n = len(q[terrains(q)[0]]["seeds"]) if terrains(q) else 0
+    L = ["## Quadruped crawl over unperceived terrain (Fig. 11)", "",
+         f"Median (range) over {n} seeds (terrain instances) per cell; falls: seeds fallen / seeds (median fall "
+         f"time); chatter: RMS of the second difference of the {CHATTER_JOINT} feedforward over its RMS.", "",
+         "| terrain | plant | controller | distance (m) | falls | ff share | ff chatter | stumbles | slips | "
+         "torque clamps |", "|---|---|---|---|---|---|---|---|---|---|", *_rows(q, "realistic")]
+    if "ideal" in q:
+        L += _rows(q["ideal"], "ideal")
+    L += ["", "pd is stiff PD only (its ff share is 0 by construction); pdff is softer PD + eq-15 feedforward. "
           "The paper reports no numbers here, only the claims below."]
-    falls = [f"{s.removeprefix('quadruped_')} / {c} at {v['fall_time_s']:.1f} s" for s in terrains(q)
-             for c, v in q[s].items() if v["fell"]]
     why = WHY
+    falls = [f"{s.removeprefix('quadruped_')} / {c}" for s in terrains(q) for c, v in q[s]["distribution"].items()
+             if v["fell"]["count"]]
     if falls:
-        why += (" Where ours falls (" + ", ".join(falls) + "), the unperceived relief trips a leg our crawl "
-                "cannot recover from: the plan has no foothold adaptation or stepping reflex, and the "
-                "feedback then carries the torque (the ff share drops), so the claims that name every "
-                "terrain do not hold over the full run.")
+        why += (" Where ours falls (" + ", ".join(falls) + "), the unperceived relief trips a leg: the crawl's "
+                "foothold handling decides (see the quadruped's scenario module).")
     return [*L, *claims_md(q["claims"]), "", "Why it differs: " + why, ""]
 
 
@@ -148,7 +191,8 @@ def quadruped_ff_fb(runs: Mapping[tuple[str, str], str | Path], joint: str = "fl
 
 
 def figures(q: Mapping[str, Any], inputs: FigureInputs) -> dict[str, Figure | str]:
-    return {"fig11_quadruped_ff_fb": quadruped_ff_fb({(s, c): inputs.log(s, c) for s in terrains(q) for c in q[s]})}
+    return {"fig11_quadruped_ff_fb": quadruped_ff_fb({(s, c): inputs.log(s, c) for s in terrains(q)
+                                                      for c in q[s]["distribution"] if inputs.log(s, c).exists()})}
 
 
 EXPERIMENT = Experiment(KEY, "Quadruped crawl over unperceived terrain (Fig. 11)", PAPER, results, markdown, figures)
