@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
@@ -23,10 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from ..scenarios import SCENARIOS, PlannedSource
+from ..scenarios import CONTROL_DT_NS, SCENARIOS, SIM_DT_NS, PlannedSource
 from .cache import Manifest
 from .experiments import FigureInputs, Measured
 from .plan import (
+    AIM_FACTOR,
     FULL,
     MASS_SCALES,
     MODEL_ERROR_SCENARIO,
@@ -43,6 +44,15 @@ from .report import SCHEMA, build_results, write_figures, write_results
 __all__ = ["evaluate"]
 
 Say = Callable[[str], None]
+
+
+def _speed_summary(log_info: Mapping[str, Any]) -> dict[str, Any]:
+    """The recordings' speed: real-time factors' range and the CPU seconds per simulated second (all logs)."""
+    rts = [v["realtime_factor"] for v in log_info.values() if v.get("realtime_factor")]
+    cpu = sum(v.get("cpu_s") or 0.0 for v in log_info.values())
+    sim = sum(v.get("simulated_s") or 0.0 for v in log_info.values() if v.get("cpu_s"))
+    return {"realtime_factor": {"min": min(rts, default=None), "max": max(rts, default=None), "logs": len(rts)},
+            "cpu_s_per_simulated_s": cpu / sim if sim else None}
 
 
 def _load() -> float | None:
@@ -175,6 +185,10 @@ def evaluate(
                    "push_directions": list(matrix.push_directions), "quadruped_s": matrix.quadruped_s},
         "runs": len(runs),
         "simulated_s": sum(r.duration_s for r in runs),
+        "control_rate_hz": 1e9 / CONTROL_DT_NS,
+        "sim_rate_hz": 1e9 / SIM_DT_NS,
+        "aim_factor": AIM_FACTOR,
+        **_speed_summary(log_info),
         "load_average_1min": {"start": load0, "end": _load()},
         "cpus": os.cpu_count(),
     }

@@ -29,12 +29,13 @@ from pipeline.errors import InputError
 
 from ..scenarios import SCENARIOS, SEEDED_VARIATION, PushSchedule, Scenario
 
-__all__ = ["FULL", "MASS_SCALES", "MIN_RUN_S", "MODEL_ERROR_CONTROLLER", "MODEL_ERROR_SCENARIO", "PROFILES",
-           "PUSH_DURATION_S", "PUSH_FIRST_S", "PUSH_ONSET_WINDOW_S", "PUSH_SURVIVAL_S", "QUICK", "QUICK_SCALE",
-           "STEPPING", "Matrix", "Run", "model_error_runs", "nominal_model_run", "plan_runs", "run_duration_s",
-           "sweep_duration_s"]
+__all__ = ["AIM_FACTOR", "FULL", "MASS_SCALES", "MIN_RUN_S", "MODEL_ERROR_CONTROLLER", "MODEL_ERROR_SCENARIO",
+           "PROFILES", "PUSH_DURATION_S", "PUSH_FIRST_S", "PUSH_ONSET_WINDOW_S", "PUSH_SURVIVAL_S", "QUICK",
+           "QUICK_SCALE", "STEPPING", "Matrix", "Run", "model_error_runs", "nominal_model_run", "plan_runs",
+           "run_duration_s", "sweep_duration_s"]
 
 PROFILES = ("realistic", "ideal")  # the headline profile first
+AIM_FACTOR = 2.0  # the issue's aim: every ratio within this factor of the paper's
 MASS_SCALES = (0.8, 0.9, 1.1, 1.2)  # controller model masses / true masses (the model-error study)
 MODEL_ERROR_SCENARIO, MODEL_ERROR_CONTROLLER = "biped_squat_slow", "pdff"
 PUSH_SURVIVAL_S = 1.0  # a push is survived when the robot has not fallen this long after it ends
@@ -42,10 +43,10 @@ MIN_RUN_S = 2.0  # shortest run: the squats' 1-cycle ramp, a quadruped step
 QUICK_SCALE = 0.2
 STEPPING = "biped_stepping"
 # the stepping sweep's push: lateral, 150 ms, once per run; its onset drawn by the seed uniformly over one stepping
-# period from PUSH_FIRST_S (the pattern after its 1 s ramp: a full double-support shift, a single support, the
-# shift back and the other single support), so each magnitude meets every phase of the pattern
+# period from PUSH_FIRST_S (the pattern's first period after its 1 s ramp: the shift over the right foot, right
+# single support, the full shift over the left foot, left single support), so each magnitude meets every phase
 PUSH_DURATION_S = 0.15
-PUSH_FIRST_S = 2.5
+PUSH_FIRST_S = 1.0
 PUSH_ONSET_WINDOW_S = 3.0
 _END_MARGIN_S = 0.05  # past the survival window, so the window's last frame is in the log
 
@@ -66,19 +67,21 @@ class Matrix:
         return int(self.seeds.get(scenario, {}).get(profile, 0))
 
 
+#: ``make evaluate``'s matrix, sized by the 8-minute budget on 2 cores (measured costs: the README's Results): the
+#: realistic headline gets the seeds; the ideal plant (an upper bound, less variable) one or two
 FULL = Matrix(seeds={
     "biped_stand": {"realistic": 1, "ideal": 1},
     "biped_squat_slow": {"realistic": 3, "ideal": 1},
-    "biped_squat_fast": {"realistic": 5, "ideal": 3},
-    "biped_knee_sparing": {"realistic": 3, "ideal": 1},
-    STEPPING: {"realistic": 4, "ideal": 2},
-    "quadruped_flat": {"realistic": 3, "ideal": 2},
-    "quadruped_obstacles": {"realistic": 3, "ideal": 2},
-    "quadruped_rockboard": {"realistic": 3, "ideal": 2},
-}, quadruped_s=12.0)
+    "biped_squat_fast": {"realistic": 5, "ideal": 2},
+    "biped_knee_sparing": {"realistic": 2, "ideal": 1},
+    STEPPING: {"realistic": 3, "ideal": 1},
+    "quadruped_flat": {"realistic": 3, "ideal": 1},
+    "quadruped_obstacles": {"realistic": 3, "ideal": 1},
+    "quadruped_rockboard": {"realistic": 3, "ideal": 1},
+}, quadruped_s=10.0)
 
 QUICK = Matrix(seeds={name: {"realistic": 1, "ideal": 1} for name in FULL.seeds},
-               push_magnitudes_N=(0.0, 150.0, 250.0), quadruped_s=12.0)
+               push_magnitudes_N=(0.0, 150.0, 250.0), quadruped_s=6.0)
 
 
 @dataclass(frozen=True)

@@ -85,6 +85,7 @@ def build_results(m: Measured) -> dict[str, Any]:
                     for stem, info in m.log_info.items()}
     res["logs"] = {run.stem: run.to_json() for run in m.runs}
     res["realism"] = realism_table()
+    res["feasibility"] = feasibility_table(res)
     return res
 
 
@@ -107,12 +108,13 @@ def _speed_md(r: Mapping[str, Any]) -> list[str]:
     if not sp:
         return []
     meta = r.get("meta", {})
-    vals = [v["realtime_factor"] for v in sp.values() if v.get("realtime_factor")]
+    rt = meta.get("realtime_factor", {})
     load = meta.get("load_average_1min", {})
     return ["## Simulation speed", "",
-            f"Simulated / wall-clock seconds while recording (DART 1 kHz + control at 500 Hz + MCAP): "
-            f"{fmt(min(vals), '.2f') if vals else 'n/a'} to {fmt(max(vals), '.2f') if vals else 'n/a'}x real time "
-            f"over {len(vals)} recorded logs, {meta.get('jobs')} recording at a time on {meta.get('cpus')} CPUs "
+            f"Simulated / wall-clock seconds while recording (DART at {fmt(meta.get('sim_rate_hz'))} Hz + control at "
+            f"{fmt(meta.get('control_rate_hz'))} Hz + MCAP): {fmt(rt.get('min'), '.2f')} to {fmt(rt.get('max'), '.2f')}"
+            f"x real time (CPU {fmt(meta.get('cpu_s_per_simulated_s'), '.2f')} s per simulated s) over "
+            f"{rt.get('logs')} logs, {meta.get('jobs')} recording at a time on {meta.get('cpus')} CPUs "
             f"(1-minute load average {fmt(load.get('start'), '.1f')} at the start, "
             f"{fmt(load.get('end'), '.1f')} at the end: the speed is the machine's, "
             "not only ours; reused logs keep the speed measured when they were recorded).", ""]
@@ -153,16 +155,29 @@ def _realism_md(r: Mapping[str, Any]) -> list[str]:
     return L
 
 
-def _feasibility_md(r: Mapping[str, Any]) -> list[str]:
-    """Per scenario, plant and controller: how many runs asked for what a robot cannot do (``results["replay"]``'s
-    checks, :mod:`~sims.evaluation.feasibility`), and how often the controller left eq 15 to stay in its limits."""
+def feasibility_table(r: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Per scenario, plant and controller: the runs, and how many of them (with how many frames) asked for what a
+    robot cannot do (``results["replay"]``'s checks, :mod:`~sims.evaluation.feasibility`); the frames where the
+    controller left eq 15 to stay within its limits."""
     cells: dict[tuple[str, str, str], list[Any]] = {}
     for stem, run in r.get("logs", {}).items():
         rep = r["replay"].get(stem, {})
         if run.get("mass_scale") != 1.0 or not rep.get("checks"):
             continue
         cells.setdefault((run["scenario"], run["profile"], run["controller"]), []).append(rep)
-    if not cells:
+    out = []
+    for (scen, prof, ctrl), reps in sorted(cells.items()):
+        row: dict[str, Any] = {"scenario": scen, "profile": prof, "controller": ctrl, "runs": len(reps)}
+        for key in ("torque_over_limit_frames", "pulling_frames", "outside_cone_frames"):
+            row[key] = {"runs": sum(1 for x in reps if x["checks"][key]), "frames": sum(x["checks"][key] for x in reps)}
+        row["eq15_left_frames"] = sum((x.get("tau_ff_limited") or {}).get("frames") or 0 for x in reps)
+        out.append(row)
+    return out
+
+
+def _feasibility_md(r: Mapping[str, Any]) -> list[str]:
+    rows = r.get("feasibility") or []
+    if not rows:
         return []
     L = ["## Feasibility of what the runs asked for", "",
          "Per cell: runs, then runs (frames) with the applied torque beyond the URDF effort limit, with an eq-17 "
@@ -173,14 +188,11 @@ def _feasibility_md(r: Mapping[str, Any]) -> list[str]:
          "are not in the replay table).", "",
          "| scenario | plant | controller | runs | torque over limit | pulling force | outside cone | eq 15 left "
          "(frames) |", "|---|---|---|---|---|---|---|---|"]
-    for (scen, prof, ctrl), reps in sorted(cells.items()):
-        def count(key: str, reps: list[Any] = reps) -> str:
-            runs = sum(1 for x in reps if x["checks"][key])
-            return f"{runs} ({sum(x['checks'][key] for x in reps)})"
-
-        limited = sum((x.get("tau_ff_limited") or {}).get("frames") or 0 for x in reps)
-        L.append(f"| {scen} | {prof} | {ctrl} | {len(reps)} | {count('torque_over_limit_frames')} | "
-                 f"{count('pulling_frames')} | {count('outside_cone_frames')} | {limited} |")
+    for x in rows:
+        cells = [f"{x[k]['runs']} ({x[k]['frames']})" for k in ("torque_over_limit_frames", "pulling_frames",
+                                                                 "outside_cone_frames")]
+        L.append(f"| {x['scenario']} | {x['profile']} | {x['controller']} | {x['runs']} | {' | '.join(cells)} | "
+                 f"{x['eq15_left_frames']} |")
     return [*L, ""]
 
 

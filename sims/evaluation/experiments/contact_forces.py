@@ -46,6 +46,7 @@ def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any]:
     biped_cf = {s: v for s, v in cf.items() if s in steady}
     return {
         "rms_N": cf,
+        "est_over_eq6": {k: ratio(v["est"], v["eq6"]) for k, v in cf.items()},
         "claims": {
             "feedforward_reproduced": {"statement": "the replayed eq-15 torque equals the logged feedforward "
                                                     "(max error < 1e-9 N m in every log)", "paper": None,
@@ -69,7 +70,7 @@ def markdown(cf: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
          "", "| log | eq 17 predicted | eq 17 estimated | eq 6 | estimated / eq 6 |", "|---|---|---|---|---|"]
     for s, v in cf["rms_N"].items():
         L.append(f"| {s} | {fmt(v['pred'])} | {fmt(v['est'])} | {fmt(v['eq6'])} | "
-                 f"{fmt(ratio(v['est'], v['eq6']), '.2f')} |")
+                 f"{fmt(cf['est_over_eq6'][s], '.2f')} |")
     return [*L, *claims_md(cf["claims"]),
             "", "Falls and slips make the forces leave the model (sliding feet, a toppling robot), so errors there "
             "are large for every method; the standing and squatting logs show the methods' accuracy.", ""]

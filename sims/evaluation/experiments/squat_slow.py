@@ -20,6 +20,7 @@ import numpy as np
 from pipeline import open_log
 
 from ..figures import COLOR, LABEL, fall_time, mark_fall, new_figure, read_run
+from ..plan import AIM_FACTOR
 from .common import (
     JOINTS,
     Experiment,
@@ -48,10 +49,10 @@ PAPER_RATIO = {j: PAPER["rms_rad"]["pd"][j] / PAPER["rms_rad"]["pdff"][j] for j 
 
 
 def within_2x(ours: float | None, paper: float | None) -> bool | None:
-    """The issue's aim: ours within a factor 2 of the paper's (either way)."""
+    """The issue's aim: ours within a factor :data:`~sims.evaluation.plan.AIM_FACTOR` of the paper's (either way)."""
     if ours is None or paper is None or ours <= 0 or paper <= 0:
         return None
-    return bool(0.5 <= ours / paper <= 2.0)
+    return bool(1.0 / AIM_FACTOR <= ours / paper <= AIM_FACTOR)
 
 
 def _per_seed(e: dict[str, Any]) -> None:
@@ -100,7 +101,7 @@ def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
     return e
 
 
-def _why(e: Mapping[str, Any]) -> str:
+def _why(e: Mapping[str, Any], meta: Mapping[str, Any]) -> str:
     d = e["distribution"]["ratio_pd_over_pdff"]
     n = len(e["seeds"])
     ours = " / ".join(fmt(e["ratio_pd_over_pdff"][j], ".1f") for j in JOINTS)
@@ -111,8 +112,8 @@ def _why(e: Mapping[str, Any]) -> str:
         i = e["ideal"]
         text += (f" On the ideal plant (the controller's model exactly) the ratios are "
                  f"{' / '.join(fmt(i['ratio_pd_over_pdff'][j], '.0f') for j in JOINTS)}x: the feedforward is "
-                 "exact up to the 2 ms zero-order hold and the spring ground, so the realistic effects, not the "
-                 "method, set the realistic numbers.")
+                 "exact up to the control period's zero-order hold and the spring ground, so the realistic effects, "
+                 "not the method, set the realistic numbers.")
     off = e.get("friction_offset_rad") or {}
     if off.get("hip") is not None:
         text += (f" The realistic PD+FF hip error ({fmt(e['rms_rad']['pdff']['hip'])} rad) is of the size of the "
@@ -122,7 +123,7 @@ def _why(e: Mapping[str, Any]) -> str:
                  f"offset is {fmt(off['knee'], '.3g')} rad.")
     outside = [j for j in JOINTS if e["ratio_within_2x_of_paper"][j] is False]
     if outside:
-        text += (" Outside a factor 2 of the paper's ratio: " + ", ".join(
+        text += (f" Outside a factor {fmt(meta.get('aim_factor'), 'g')} of the paper's ratio: " + ", ".join(
             f"{j} ({spread(d[j], '.1f')} vs {fmt(e['paper_ratio_pd_over_pdff'][j], '.1f')})" for j in outside)
             + "; the realism values are set from their sources, not tuned to the paper.")
     return text
@@ -141,12 +142,14 @@ def markdown(e: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
         L.append(f"| {j} | {spread(dist['pd'][j])} | {spread(dist['pdff'][j])} | {ideal[0]} | {ideal[1]} "
                  f"| {fmt(p['pd'][j])} | {fmt(p['pdff'][j])} |")
     rd = e["distribution"]["ratio_pd_over_pdff"]
-    L += ["", "| PD / PD+FF | realistic | ideal | paper | realistic within 2x of the paper |", "|---|---|---|---|---|"]
+    aim = fmt(r.get("meta", {}).get("aim_factor"), "g")
+    L += ["", f"| PD / PD+FF | realistic | ideal | paper | realistic within {aim}x of the paper |",
+          "|---|---|---|---|---|"]
     for j in JOINTS:
         ideal = spread(i["distribution"]["ratio_pd_over_pdff"][j], ".1f") if i else "n/a"
         L.append(f"| {j} | {spread(rd[j], '.1f')} | {ideal} | {fmt(e['paper_ratio_pd_over_pdff'][j], '.1f')} | "
                  f"{fmt(e['ratio_within_2x_of_paper'][j])} |")
-    return [*L, *claims_md(e["claims"]), "", "Why it differs: " + _why(e), ""]
+    return [*L, *claims_md(e["claims"]), "", "Why it differs: " + _why(e, r.get("meta", {})), ""]
 
 
 def squat_tracking(runs: Mapping[str, str | Path], title: str, joints: Mapping[str, str] = JOINTS) -> Figure:

@@ -4,7 +4,8 @@ the sources that decide whether a log is current (no simulation here)."""
 from __future__ import annotations
 
 from sims.evaluation import MASS_SCALES, PUSH_SURVIVAL_S, plan_runs, pushes_survived, run_duration_s, scheduled_pushes
-from sims.evaluation.cache import RECORDING_SOURCES, recording_files
+from sims.evaluation.cache import RECORDING_SOURCES, code_hash, fingerprint, recording_files
+from sims.evaluation.plan import FULL, PROFILES, PUSH_FIRST_S, PUSH_ONSET_WINDOW_S, STEPPING, Run
 from sims.scenarios import SCENARIOS
 
 DURATION_SCALE = 0.1
@@ -51,3 +52,39 @@ def test_recording_sources_exist_and_cover_the_recording():
                  "pipeline/robot/model.py"):
         assert any(n.endswith(part) for n in names), part
     assert not any("/evaluation/" in n or "__pycache__" in n for n in names)
+
+
+def test_the_plan_covers_both_profiles_the_seeds_and_the_push_sweep():
+    """``make evaluate``'s plan: unique log names; every scenario and controller under each profile with the
+    matrix's number of seeds, its headline log (realistic, seed 0) under the plain name; the stepping sweep with
+    every magnitude in both directions and the 0 N control per seed and controller, each run lasting until the
+    survival window after its push has passed; and the cache telling runs apart by profile and seed."""
+    runs = plan_runs(1.0, matrix=FULL)
+    stems = [r.stem for r in runs]
+    assert len(stems) == len(set(stems))
+    for name, sc in SCENARIOS.items():
+        for c in sc.controllers:
+            assert f"{name}_{c}" in stems, (name, c)
+            for profile in PROFILES:
+                seeds = {r.seed for r in runs if (r.scenario, r.controller, r.profile, r.mass_scale) ==
+                         (name, c, profile, 1.0)}
+                assert seeds == set(range(FULL.n_seeds(name, profile))), (name, c, profile)
+    sweep = [r for r in runs if r.scenario == STEPPING]
+    for profile in PROFILES:
+        for seed in range(FULL.n_seeds(STEPPING, profile)):
+            for c in SCENARIOS[STEPPING].controllers:
+                points = {(r.push_N, r.push_dir) for r in sweep
+                          if (r.profile, r.seed, r.controller) == (profile, seed, c)}
+                assert points == {(0.0, 0)} | {(m, d) for m in FULL.push_magnitudes_N if m for d in (-1, 1)}
+    for r in sweep:
+        sc = r.scenario_value()
+        if r.push_N:
+            end = sc.pushes.first_s + sc.variation.push_delay_s(r.seed) + sc.pushes.duration_s
+            assert r.duration_s >= end + PUSH_SURVIVAL_S
+            assert PUSH_FIRST_S <= end - sc.pushes.duration_s < PUSH_FIRST_S + PUSH_ONSET_WINDOW_S
+        else:
+            assert sc.pushes is None
+    code = code_hash()
+    a, b = (Run("biped_squat_slow", "pdff", 15.0, profile=p, seed=0) for p in PROFILES)
+    assert len({fingerprint(a, code), fingerprint(b, code), fingerprint(Run("biped_squat_slow", "pdff", 15.0, seed=1),
+                                                                          code)}) == 3

@@ -1,0 +1,90 @@
+"""The controller's limits (:mod:`sims.control.limits`) and gains within the actuators' reach (:class:`Gains`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sims.robots
+from pipeline import RobotProfile, point_cone_rows, wrench_cone_rows
+from sims.control.gains import Gains
+from sims.control.limits import ContactForceLimits, ControlLimits, shrink_polygon
+from sims.run import prepare
+from sims.scenarios import get_scenario
+
+ROUNDING = 1e-12  # the same products summed in another order
+
+
+@pytest.mark.parametrize(("robot", "mode"), [("biped", "point"), ("biped", "6d"), ("quadruped", "point")])
+def test_contact_force_limits_act_on_each_foots_resultant(robot, mode, seeded_configuration):
+    """The rows on eq 17's forces equal the rows built by hand on each flat foot's resultant wrench at its frame
+    (the points' forces summed with their moments about it; a 6-D contact's own wrench), rotated into the foot and
+    its sole shrunk by the margin, and on each point foot's force; at a seeded random configuration."""
+    spec = sims.robots.load(robot)
+    model = spec.model()
+    prof = RobotProfile.from_spec(spec, model)
+    lim = ControlLimits(prof.effort_limit_Nm, mu=0.8)
+    q = seeded_configuration(model, spec, np.random.default_rng(1))
+    names = spec.stance_contacts(list(spec.feet), mode)
+    model.frame_dynamics(q, np.zeros(model.nv), names)
+    fl = ContactForceLimits(prof, lim)(model, names)
+    lam = np.random.default_rng(2).normal(size=fl.C.shape[1])
+    _, P = model.contact_placements(names)
+    col = {}
+    row = 0
+    for n in names:
+        col[n] = row
+        row += model.contacts[n].rows
+    rows = []
+    for foot in prof.feet:
+        if foot.has_sole:
+            Rf, o = model.contact_placements([foot.frame])
+            if mode == "6d":
+                w = lam[col[foot.frame]:col[foot.frame] + 6]
+            else:
+                w = np.zeros(6)
+                for p in foot.points:
+                    f = lam[col[p]:col[p] + 3]
+                    w += np.concatenate([f, np.cross(P[names.index(p)] - o[0], f)])
+            C, _ = wrench_cone_rows(Rf[0], shrink_polygon(foot.sole_polygon_m, lim.sole_margin_m), lim.pyramid_mu)
+            rows.append(C @ w)
+        else:
+            rows += [point_cone_rows(lim.pyramid_mu)[0] @ lam[col[p]:col[p] + 3] for p in foot.points]
+    np.testing.assert_allclose(fl.C @ lam, np.concatenate(rows), atol=ROUNDING * np.abs(fl.C).max() * 10)
+    assert lim.pyramid_mu == pytest.approx(0.8 / np.sqrt(2))
+
+
+def test_shrunk_sole_keeps_its_shape_inside():
+    """A rectangle shrunk by 1 cm is the rectangle 1 cm smaller on every side; a margin larger than the sole
+    leaves a smaller polygon of the same orientation inside it, never an inverted one."""
+    rect = np.array([[-0.12, -0.08], [0.12, -0.08], [0.12, 0.08], [-0.12, 0.08]])
+    np.testing.assert_allclose(shrink_polygon(rect, 0.01), rect * np.array([0.11 / 0.12, 0.07 / 0.08]), atol=1e-15)
+    small = shrink_polygon(rect, 1.0)
+    assert np.all(np.abs(small) < np.abs(rect)) and np.all(np.sign(small) == np.sign(rect))
+
+
+def test_swing_gains_are_capped_by_the_actuators_lag():
+    """Ideal actuators give one set of gains (the zero-order hold's caps); a realistic profile's delay and bandwidth
+    lower the caps of a leg whose foot is in the air, to ``I_free / (dt + lag)^2`` and ``/ (dt + lag)``, and keep the
+    stance gains; the controller uses the swing gains on the joints of the feet not in its stance."""
+    ideal = prepare(get_scenario("biped_stepping"), "pdff", duration_s=0.01)
+    real = prepare(get_scenario("biped_stepping").with_plant("realistic", {"model_error.mass_fraction": 0.0,
+                                                                           "model_error.com_m": 0.0,
+                                                                           "model_error.inertia_fraction": 0.0}),
+                   "pdff", duration_s=0.01)
+    gi, gr = ideal.controller.config.gains, real.controller.config.gains
+    assert not gi.scheduled and gr.scheduled
+    np.testing.assert_array_equal(gr.kp, gi.kp)
+    np.testing.assert_array_equal(gr.kd, gi.kd)
+    act = real.scenario.realism.actuator
+    T = 0.002 + Gains.loop_lag_s(act.delay_s, act.bandwidth_hz)
+    i_free, _ = Gains.inertias(real.spec, real.controller.model, real.q0)
+    sc = real.scenario
+    assert np.all(gr.kp_swing <= sc.gain_kp_cap * i_free / T**2 * (1 + 1e-12))
+    assert np.all(gr.kd_swing <= sc.gain_kd_cap * i_free / T * (1 + 1e-12))
+    assert np.any(gr.kp_swing < gr.kp)
+    kp, _ = real.controller.gains_for(("r_foot",))
+    left = [real.controller.model.joint_index(j) for j in real.controller.model.joint_names if j.startswith("l_")]
+    right = [real.controller.model.joint_index(j) for j in real.controller.model.joint_names if j.startswith("r_")]
+    np.testing.assert_array_equal(kp[left], gr.kp_swing[left])
+    np.testing.assert_array_equal(kp[right], gr.kp[right])
