@@ -29,7 +29,8 @@ from ..plan import PROFILES, Run
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["JOINTS", "Experiment", "FigureInputs", "Measured", "aggregate", "claim", "claims_md", "factor", "fmt",
+__all__ = ["JOINTS", "Experiment", "FigureInputs", "Measured", "aggregate", "claim", "claims_md", "factor",
+           "feasibility_line", "fmt",
            "pd_pdff_entry", "profile_entries", "ratio", "rms_over_joints", "seed_entry", "select", "spread"]
 
 JOINTS = {"hip": "l_hip_flex", "knee": "l_knee_flex", "ankle": "l_ankle_flex"}  # the paper's left-leg flexion
@@ -180,7 +181,7 @@ def seed_entry(m: Measured, scen: str, profile: str, seed: int, variant: str = "
 def _feasibility(ch: Mapping[str, Any]) -> dict[str, Any]:
     """A run's feasibility counts (:func:`~sims.evaluation.feasibility.log_checks`) and whether it was feasible."""
     keys = ("torque_over_limit_frames", "pulling_frames", "outside_cone_frames")
-    out = {k: ch[k] for k in keys}
+    out: dict[str, Any] = {k: ch[k] for k in keys}
     out["feasible"] = all(ch[k] == 0 for k in keys)
     return out
 
@@ -257,6 +258,32 @@ def factor(r: float | None) -> str:
     if r is None:
         return "n/a"
     return f"{1 / r:.1f}x lower" if r < 1 else f"{r:.1f}x higher"
+
+
+def _count_feasible(d: Any) -> tuple[int, int]:
+    """(feasible runs, runs) summed over a nested distribution of per-run ``feasible`` booleans."""
+    if isinstance(d, Mapping) and "fraction" in d:
+        return int(d["count"]), int(d["n"])
+    k = n = 0
+    for v in (d.values() if isinstance(d, Mapping) else ()):
+        a, b = _count_feasible(v)
+        k, n = k + a, n + b
+    return k, n
+
+
+def feasibility_line(per_controller: Mapping[str, Any] | None) -> list[str]:
+    """The sentence saying on how many of a section's runs each controller asked only for what a robot can do
+    (``{controller: distribution of its runs' feasible flags}``); a claim resting on the others relied on a torque
+    beyond a limit or an eq-17 force the ground cannot give (the feasibility table says which)."""
+    if not per_controller:
+        return []
+    parts = []
+    for c, d in per_controller.items():
+        k, n = _count_feasible(d)
+        parts.append(f"{c} {k}/{n}")
+    return ["", "Runs within the robot's limits (no torque beyond its limit, no pulling or out-of-cone eq-17 force): "
+            + ", ".join(parts) + "; claims resting on the other runs relied on forces or torques a robot could not "
+            "produce there (see the feasibility table)."]
 
 
 def claims_md(claims: Mapping[str, Any]) -> list[str]:

@@ -22,6 +22,7 @@ from .common import (
     claim,
     claims_md,
     factor,
+    feasibility_line,
     fmt,
     profile_entries,
     ratio,
@@ -125,7 +126,8 @@ def markdown(e: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
     L.append(f"| tracking RMS hip/knee/ankle (rad), W = I vs weighted | "
              f"{' / '.join(fmt(tr['pdff'][JOINTS[j]]) for j in JOINTS)} | | "
              f"{' / '.join(fmt(tr['pdff_weighted'][JOINTS[j]]) for j in JOINTS)} | | |")
-    return [*L, *claims_md(e["claims"]), "", "Why it differs: " + _why(e), ""]
+    feas = {c: v["feasible"] for c, v in e["distribution"].get("feasibility", {}).items()}
+    return [*L, *claims_md(e["claims"]), *feasibility_line(feas), "", "Why it differs: " + _why(e), ""]
 
 
 def knee_sparing_torques(runs: Mapping[str, str | Path], joints: Sequence[str] = tuple(SPARING_JOINTS.values()),

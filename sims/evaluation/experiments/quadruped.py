@@ -19,7 +19,17 @@ import numpy as np
 from ...scenarios import SCENARIOS
 from ..figures import LABEL, fall_time, new_figure, read_run
 from ..plan import PROFILES, Run
-from .common import Experiment, FigureInputs, Measured, aggregate, claim, claims_md, rms_over_joints, spread
+from .common import (
+    Experiment,
+    FigureInputs,
+    Measured,
+    aggregate,
+    claim,
+    claims_md,
+    feasibility_line,
+    rms_over_joints,
+    spread,
+)
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -61,6 +71,8 @@ def _per_run(m: Measured, run: Run) -> dict[str, Any]:
         "stumbles": mm["events"].get("stumble", 0),
         "slips": mm["events"].get("slip", 0),
         "torque_clamp_episodes": mm["events"].get("torque_clamp_start", 0),
+        "feasible": all(ch.get(k, 0) == 0 for k in ("torque_over_limit_frames", "pulling_frames",
+                                                     "outside_cone_frames")) if ch else None,
         "realtime_factor": m.log_info.get(run.stem, {}).get("realtime_factor"),
     }
 
@@ -149,7 +161,12 @@ def markdown(q: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
     if falls:
         why += (" Where ours falls (" + ", ".join(falls) + "), the unperceived relief trips a leg: the crawl's "
                 "foothold handling decides (see the quadruped's scenario module).")
-    return [*L, *claims_md(q["claims"]), "", "Why it differs: " + why, ""]
+    feas: dict[str, list[Any]] = {}
+    for s in terrains(q):
+        for c, v in q[s]["distribution"].items():
+            feas.setdefault(c, []).append(v.get("feasible"))
+    return [*L, *claims_md(q["claims"]), *feasibility_line({c: dict(enumerate(v)) for c, v in feas.items()}), "",
+            "Why it differs: " + why, ""]
 
 
 def gait_cycle_window(run: Mapping[str, Any]) -> tuple[float, float]:

@@ -17,6 +17,7 @@ from .common import (
     Measured,
     claim,
     claims_md,
+    feasibility_line,
     fmt,
     pd_pdff_entry,
     ratio,
@@ -95,7 +96,8 @@ def markdown(e: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
         ideal = spread(i["distribution"]["rms_rad"]["pdff"][j]) if i else "n/a"
         L.append(f"| PD+FF RMS {j} (rad) | {spread(e['distribution']['rms_rad']['pdff'][j])} | {ideal} | "
                  f"{fmt(p['rms_rad']['pdff'][j])} |")
-    return [*L, *claims_md(e["claims"]), "", "Why it differs: " + _why(e), ""]
+    feas = {c: v["feasible"] for c, v in e["distribution"].get("feasibility", {}).items()}
+    return [*L, *claims_md(e["claims"]), *feasibility_line(feas), "", "Why it differs: " + _why(e), ""]
 
 
 def figures(entry: Mapping[str, Any], inputs: FigureInputs) -> dict[str, Figure | str]:

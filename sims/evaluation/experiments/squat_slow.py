@@ -28,6 +28,7 @@ from .common import (
     Measured,
     claim,
     claims_md,
+    feasibility_line,
     fmt,
     pd_pdff_entry,
     ratio,
@@ -149,7 +150,9 @@ def markdown(e: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
         ideal = spread(i["distribution"]["ratio_pd_over_pdff"][j], ".1f") if i else "n/a"
         L.append(f"| {j} | {spread(rd[j], '.1f')} | {ideal} | {fmt(e['paper_ratio_pd_over_pdff'][j], '.1f')} | "
                  f"{fmt(e['ratio_within_2x_of_paper'][j])} |")
-    return [*L, *claims_md(e["claims"]), "", "Why it differs: " + _why(e, r.get("meta", {})), ""]
+    feas = {c: v["feasible"] for c, v in e["distribution"].get("feasibility", {}).items()}
+    why = _why(e, r.get("meta", {}))
+    return [*L, *claims_md(e["claims"]), *feasibility_line(feas), "", "Why it differs: " + why, ""]
 
 
 def squat_tracking(runs: Mapping[str, str | Path], title: str, joints: Mapping[str, str] = JOINTS) -> Figure:

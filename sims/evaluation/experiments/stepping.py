@@ -28,7 +28,18 @@ from ...control.motions import sample_index
 from ...scenarios import CONTROL_DT_NS, SCENARIOS, SEEDED_VARIATION, Scenario
 from ..figures import COLOR, LABEL, fall_time, mark_fall, new_figure, read_run
 from ..plan import PROFILES, PUSH_DURATION_S, PUSH_FIRST_S, PUSH_ONSET_WINDOW_S, PUSH_SURVIVAL_S, Run
-from .common import JOINTS, Experiment, FigureInputs, Measured, aggregate, claim, claims_md, fmt, spread
+from .common import (
+    JOINTS,
+    Experiment,
+    FigureInputs,
+    Measured,
+    aggregate,
+    claim,
+    claims_md,
+    feasibility_line,
+    fmt,
+    spread,
+)
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -206,7 +217,7 @@ def markdown(e: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
     for c in d.get("base_xy_rms_m", {}):
         L.append(f"| {LABEL.get(c, c)} | {spread(d['base_xy_rms_m'][c])} | "
                  f"{' / '.join(spread(d['rms_rad'][c][j]) for j in JOINTS)} |")
-    return [*L, *claims_md(e["claims"]), "", "Why it differs: " + _why(e), ""]
+    return [*L, *claims_md(e["claims"]), *feasibility_line(d.get("feasible")), "", "Why it differs: " + _why(e), ""]
 
 
 def stepping_base_xy(runs: Mapping[str, str | Path], planned: Mapping[str, np.ndarray]) -> Figure:
