@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import os
+import resource
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -28,11 +29,14 @@ from .cache import Manifest
 from .experiments import FigureInputs, Measured
 from .plan import (
     AIM_FACTOR,
+    BUDGET_CPUS,
+    BUDGET_WALL_S,
     FULL,
     MASS_SCALES,
     MODEL_ERROR_SCENARIO,
     PUSH_SURVIVAL_S,
     QUICK,
+    SEEDS_AIM,
     Matrix,
     Run,
     nominal_model_run,
@@ -53,6 +57,12 @@ def _speed_summary(log_info: Mapping[str, Any]) -> dict[str, Any]:
     sim = sum(v.get("simulated_s") or 0.0 for v in log_info.values() if v.get("cpu_s"))
     return {"realtime_factor": {"min": min(rts, default=None), "max": max(rts, default=None), "logs": len(rts)},
             "cpu_s_per_simulated_s": cpu / sim if sim else None}
+
+
+def _cpu_s() -> float:
+    """CPU seconds (user + system) of this process and its reaped children (the pool's workers, once it closed)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def _load() -> float | None:
@@ -149,7 +159,7 @@ def evaluate(
 ) -> dict[str, Any]:
     """Record (or reuse), replay and compare; writes ``results.json``, ``results.md`` and figures to
     ``out_dir`` and returns the results dict (see the module docstring)."""
-    t_start = time.perf_counter()
+    t_start, cpu0 = time.perf_counter(), _cpu_s()
     load0 = _load()
     out, logs = Path(out_dir), Path(logs_dir)
     rep_dir = out / "replay"
@@ -188,6 +198,9 @@ def evaluate(
         "control_rate_hz": 1e9 / CONTROL_DT_NS,
         "sim_rate_hz": 1e9 / SIM_DT_NS,
         "aim_factor": AIM_FACTOR,
+        "budget_wall_s": BUDGET_WALL_S,
+        "budget_cpus": BUDGET_CPUS,
+        "seeds_aim": SEEDS_AIM,
         **_speed_summary(log_info),
         "load_average_1min": {"start": load0, "end": _load()},
         "cpus": os.cpu_count(),
@@ -197,6 +210,8 @@ def evaluate(
         results["figures"] = write_figures(results, FigureInputs(logs, out, planned))
         results["meta"]["figures_wall_s"] = time.perf_counter() - t_fig
     results["meta"]["wall_s"] = time.perf_counter() - t_start
+    results["meta"]["cpu_s"] = _cpu_s() - cpu0  # this evaluation's CPU (reused logs cost nothing here)
+    results["meta"]["record_cpu_s_all_logs"] = sum(v.get("cpu_s") or 0.0 for v in log_info.values())
     results = write_results(out, results)
     say(f"wrote {out / 'results.json'}, {out / 'results.md'} in {results['meta']['wall_s']:.0f} s")
     return results

@@ -29,10 +29,10 @@ from pipeline.errors import InputError
 
 from ..scenarios import SCENARIOS, SEEDED_VARIATION, PushSchedule, Scenario
 
-__all__ = ["AIM_FACTOR", "FULL", "MASS_SCALES", "MIN_RUN_S", "MODEL_ERROR_CONTROLLER", "MODEL_ERROR_SCENARIO",
-           "PROFILES", "PUSH_DURATION_S", "PUSH_FIRST_S", "PUSH_ONSET_WINDOW_S", "PUSH_SURVIVAL_S", "QUICK",
-           "QUICK_SCALE", "STEPPING", "Matrix", "Run", "model_error_runs", "nominal_model_run", "plan_runs",
-           "run_duration_s", "sweep_duration_s"]
+__all__ = ["AIM_FACTOR", "BUDGET_CPUS", "BUDGET_WALL_S", "FULL", "MASS_SCALES", "MIN_RUN_S", "MODEL_ERROR_CONTROLLER",
+           "MODEL_ERROR_SCENARIO", "PROFILES", "PUSH_DURATION_S", "PUSH_FIRST_S", "PUSH_ONSET_WINDOW_S",
+           "PUSH_SURVIVAL_S", "QUICK", "QUICK_SCALE", "SEEDS_AIM", "STEPPING", "Matrix", "Run", "model_error_runs",
+           "nominal_model_run", "plan_runs", "run_duration_s", "sweep_duration_s"]
 
 PROFILES = ("realistic", "ideal")  # the headline profile first
 AIM_FACTOR = 2.0  # the issue's aim: every ratio within this factor of the paper's
@@ -41,6 +41,8 @@ MODEL_ERROR_SCENARIO, MODEL_ERROR_CONTROLLER = "biped_squat_slow", "pdff"
 PUSH_SURVIVAL_S = 1.0  # a push is survived when the robot has not fallen this long after it ends
 MIN_RUN_S = 2.0  # shortest run: the squats' 1-cycle ramp, a quadruped step
 QUICK_SCALE = 0.2
+BUDGET_WALL_S, BUDGET_CPUS = 480.0, 2  # make evaluate's budget: 8 minutes on 2 cores, fresh logs
+SEEDS_AIM = 10  # the issue's aim: seeds per cell (fewer where the budget forces it: results.md says how many)
 STEPPING = "biped_stepping"
 # the stepping sweep's push: lateral, 150 ms, once per run; its onset drawn by the seed uniformly over one stepping
 # period from PUSH_FIRST_S (the pattern's first period after its 1 s ramp: the shift over the right foot, right

@@ -196,6 +196,28 @@ def _feasibility_md(r: Mapping[str, Any]) -> list[str]:
     return [*L, ""]
 
 
+def _matrix_md(r: Mapping[str, Any]) -> list[str]:
+    """How many seeds each cell ran and why (every number from ``results["meta"]``)."""
+    meta = r.get("meta", {})
+    mx = meta.get("matrix")
+    if not mx:
+        return []
+    L = ["## Seeds per cell", "",
+         f"Chaotic outcomes are distributions over seeds (median and range). The issue's aim is "
+         f"{meta.get('seeds_aim')} seeds per cell; `make evaluate` must finish within "
+         f"{fmt(meta.get('budget_wall_s'), '.0f')} s on {meta.get('budget_cpus')} cores, and the whole matrix costs "
+         f"about {fmt(meta.get('cpu_s_per_simulated_s'), '.2f')} CPU s per simulated s to record (this run's "
+         f"logs), so the realistic headline gets the seeds the budget allows and the ideal plant (the exact-model "
+         f"upper bound, no noise or model error) one or two. This run: {meta.get('runs')} logs, "
+         f"{fmt(meta.get('simulated_s'), '.0f')} simulated s; stepping sweep "
+         f"{', '.join(fmt(m, '.0f') for m in mx['push_magnitudes_N'])} N in each of "
+         f"{len(mx['push_directions'])} directions; quadruped runs of {fmt(mx['quadruped_s'], '.0f')} s.", "",
+         "| scenario | realistic seeds | ideal seeds |", "|---|---|---|"]
+    for scen, per in mx["seeds"].items():
+        L.append(f"| {scen} | {per.get('realistic', 0)} | {per.get('ideal', 0)} |")
+    return [*L, ""]
+
+
 def results_markdown(r: Mapping[str, Any]) -> str:
     """The side-by-side tables of ``results.json`` as Markdown: a section per experiment, speed, figures."""
     meta = r.get("meta", {})
@@ -205,6 +227,7 @@ def results_markdown(r: Mapping[str, Any]) -> str:
          f"{fmt(meta.get('wall_s'), '.0f')} s wall). Tracking errors are RMS over the run of the left leg's "
          "flexion joints (rad); torques are RMS applied torques (N m). Ratios are ours / paper.", ""]
     L += _realism_md(r)
+    L += _matrix_md(r)
     for exp in (e for e in EXPERIMENTS if e.key in r):
         L += exp.markdown(r[exp.key], r)
     L += _feasibility_md(r)
