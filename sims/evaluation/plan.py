@@ -70,7 +70,9 @@ class Matrix:
 
 
 #: ``make evaluate``'s matrix, sized by the 8-minute budget on 2 cores (measured costs: the README's Results): the
-#: realistic headline gets the seeds; the ideal plant (an upper bound, less variable) one or two
+#: realistic headline gets the seeds; the ideal plant (an upper bound, less variable) one or two. The stepping sweep
+#: (at 50 N steps, 66 runs and 40% of the recording CPU) runs 50-250 N in 100 N steps: with 3 seeds, 2 controllers and
+#: both directions that is 42 runs instead of 66, to fit the budget
 FULL = Matrix(seeds={
     "biped_stand": {"realistic": 1, "ideal": 1},
     "biped_squat_slow": {"realistic": 3, "ideal": 1},
@@ -80,7 +82,7 @@ FULL = Matrix(seeds={
     "quadruped_flat": {"realistic": 3, "ideal": 1},
     "quadruped_obstacles": {"realistic": 3, "ideal": 1},
     "quadruped_rockboard": {"realistic": 3, "ideal": 1},
-}, quadruped_s=10.0)
+}, push_magnitudes_N=(0.0, 50.0, 150.0, 250.0), quadruped_s=10.0)
 
 QUICK = Matrix(seeds={name: {"realistic": 1, "ideal": 1} for name in FULL.seeds},
                push_magnitudes_N=(0.0, 150.0, 250.0), quadruped_s=6.0)

@@ -31,7 +31,8 @@ if TYPE_CHECKING:
 
 __all__ = ["JOINTS", "Experiment", "FigureInputs", "Measured", "aggregate", "claim", "claims_md", "factor",
            "feasibility_line", "fmt",
-           "pd_pdff_entry", "profile_entries", "ratio", "rms_over_joints", "seed_entry", "select", "spread"]
+           "pd_pdff_entry", "profile_entries", "ratio", "rms_over_joints", "seed_entry", "seeds_text", "select",
+           "spread"]
 
 JOINTS = {"hip": "l_hip_flex", "knee": "l_knee_flex", "ankle": "l_ankle_flex"}  # the paper's left-leg flexion
 
@@ -251,6 +252,11 @@ def spread(dist: Mapping[str, Any] | None, spec: str = ".3g") -> str:
     if dist["n"] == 1 or dist["min"] == dist["max"]:
         return fmt(dist["median"], spec)
     return f"{fmt(dist['median'], spec)} ({fmt(dist['min'], spec)}-{fmt(dist['max'], spec)})"
+
+
+def seeds_text(seeds: Sequence[Any]) -> str:
+    """``"3 seeds"`` / ``"1 seed"``: how many seeds an entry aggregates."""
+    return f"{len(seeds)} seed{'' if len(seeds) == 1 else 's'}"
 
 
 def factor(r: float | None) -> str:

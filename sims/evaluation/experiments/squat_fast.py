@@ -72,16 +72,31 @@ def _falls(entry: Mapping[str, Any], c: str) -> str:
 
 def _why(e: Mapping[str, Any]) -> str:
     text = (f"PD only falls in {e['distribution']['fell']['pd']['count']} of {len(e['seeds'])} realistic seeds "
-            f"(median {fmt(e['fall_time_s']['pd'], '.2f')} s, the paper about {fmt(e['paper']['fall_time_s']['pd'])} s)"
-            f" and PD+FF in {e['distribution']['fell']['pdff']['count']}.")
+            f"(median {fmt(e['fall_time_s']['pd'], '.2f')} s, the paper about "
+            f"{fmt(e['paper']['fall_time_s']['pd'])} s).")
     i = e.get("ideal")
     if i:
         text += (f" On the ideal plant PD falls at {fmt(i['fall_time_s']['pd'], '.2f')} s (median of "
                  f"{len(i['seeds'])}).")
-    text += (" Ours falls later than the paper's: a lighter robot, stiffer position gains for its inertia, and our "
-             "fall criterion fires at the end of the topple (base height or tilt beyond the scenario's fall "
-             "criteria), not at its start. PD+FF's knee and ankle track better than the paper's; its hip error is "
-             "set by friction and model error (as in the slow squat).")
+    dt = e["fall_time_difference_s"]["pd"]
+    if dt is not None and dt > 0:
+        text += (f" Ours falls {fmt(dt, '.2f')} s later than the paper's: a lighter robot, stiffer position gains "
+                 "for its inertia, and our fall criterion fires at the end of the topple (base height or tilt beyond "
+                 "the scenario's fall criteria), not at its start.")
+    fell = e["distribution"]["fell"]["pdff"]
+    if fell["count"]:
+        text += f" PD+FF falls on {fell['count']} of {fell['n']} realistic seeds"
+        if i and i["distribution"]["fell"]["pdff"]["count"] == 0:
+            text += (" and on none of the ideal plant's: the realistic effects (actuator delay and lag, friction, "
+                     "sensor noise, the seed's model error), not the method, decide it")
+        text += "; the feasibility line above says which runs stayed within the robot's limits."
+    else:
+        text += " PD+FF falls on none of them."
+    rp = e["ratio_to_paper"]["pdff"]
+    better = [j for j in JOINTS if rp[j] is not None and rp[j] < 1]
+    if better:
+        text += f" PD+FF's {' and '.join(better)} track better than the paper's (ours / paper " + ", ".join(
+            f"{fmt(rp[j], '.2f')}" for j in better) + ")."
     return text
 
 

@@ -38,6 +38,7 @@ from .common import (
     claims_md,
     feasibility_line,
     fmt,
+    seeds_text,
     spread,
 )
 
@@ -208,9 +209,9 @@ def markdown(e: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
          f"One push of {fmt(e['push_duration_s'])} s per run, onset drawn per seed in "
          f"{fmt(e['push_onset_window_s'][0])}-{fmt(e['push_onset_window_s'][1])} s (one stepping period); survived: "
          f"no fall within {fmt(e['push_survival_s'])} s of its end. Seeds survived / seeds, realistic plant "
-         f"({len(e['seeds'])} seeds):", "", *_survival_table(e, "realistic", e["push_magnitudes_N"])]
+         f"({seeds_text(e['seeds'])}):", "", *_survival_table(e, "realistic", e["push_magnitudes_N"])]
     if "ideal" in e:
-        L += ["", f"Ideal plant ({len(e['ideal']['seeds'])} seeds):", "",
+        L += ["", f"Ideal plant ({seeds_text(e['ideal']['seeds'])}):", "",
               *_survival_table(e["ideal"], "ideal", e["push_magnitudes_N"])]
     d = e["distribution"]
     L += ["", "| no push (0 N control) | base x-y RMS vs plan (m) | hip / knee / ankle RMS (rad) |", "|---|---|---|"]
