@@ -65,6 +65,17 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _cost(log_info: Mapping[str, Any], cpu_s: float) -> dict[str, float]:
+    """What this evaluation cost (``cpu_s``: reused logs cost nothing here) and what a fresh one would: every log's
+    recording CPU (a reused log's as measured when it was recorded) plus this run's replays, analysis and figures,
+    and that CPU spread over the budget's cores (a lower bound of the fresh wall time there)."""
+    record_all = sum(v.get("cpu_s") or 0.0 for v in log_info.values())
+    record_now = sum(v.get("cpu_s") or 0.0 for v in log_info.values() if not v.get("reused"))
+    fresh = record_all + cpu_s - record_now
+    return {"cpu_s": cpu_s, "record_cpu_s_all_logs": record_all, "fresh_cpu_s": fresh,
+            "fresh_cpu_s_per_budget_cpu": fresh / BUDGET_CPUS}
+
+
 def _load() -> float | None:
     """The 1-minute load average (the simulation speed depends on what else the machine runs)."""
     try:
@@ -210,8 +221,7 @@ def evaluate(
         results["figures"] = write_figures(results, FigureInputs(logs, out, planned))
         results["meta"]["figures_wall_s"] = time.perf_counter() - t_fig
     results["meta"]["wall_s"] = time.perf_counter() - t_start
-    results["meta"]["cpu_s"] = _cpu_s() - cpu0  # this evaluation's CPU (reused logs cost nothing here)
-    results["meta"]["record_cpu_s_all_logs"] = sum(v.get("cpu_s") or 0.0 for v in log_info.values())
+    results["meta"].update(_cost(log_info, _cpu_s() - cpu0))
     results = write_results(out, results)
     say(f"wrote {out / 'results.json'}, {out / 'results.md'} in {results['meta']['wall_s']:.0f} s")
     return results

@@ -211,7 +211,11 @@ def _matrix_md(r: Mapping[str, Any]) -> list[str]:
          f"upper bound, no noise or model error) one or two. This run: {meta.get('runs')} logs, "
          f"{fmt(meta.get('simulated_s'), '.0f')} simulated s; stepping sweep "
          f"{', '.join(fmt(m, '.0f') for m in mx['push_magnitudes_N'])} N in each of "
-         f"{len(mx['push_directions'])} directions; quadruped runs of {fmt(mx['quadruped_s'], '.0f')} s.", "",
+         f"{len(mx['push_directions'])} directions; quadruped runs of {fmt(mx['quadruped_s'], '.0f')} s. A fresh run "
+         f"costs about {fmt(meta.get('fresh_cpu_s'), '.0f')} CPU s (recording "
+         f"{fmt(meta.get('record_cpu_s_all_logs'), '.0f')}, the rest replays, analysis and figures; measured under "
+         f"the load below, which inflates it): {fmt(meta.get('fresh_cpu_s_per_budget_cpu'), '.0f')} s on "
+         f"{meta.get('budget_cpus')} cores at best.", "",
          "| scenario | realistic seeds | ideal seeds |", "|---|---|---|"]
     for scen, per in mx["seeds"].items():
         L.append(f"| {scen} | {per.get('realistic', 0)} | {per.get('ideal', 0)} |")
