@@ -3,7 +3,7 @@
 The plan believes the ground flat; the terrain is not perceived. As on LittleDog (Mistry et al. 2010,
 Section IV-E), the robot copes by feel. :class:`TerrainReflexes` sits between the motion and the
 controller and turns the plan's :class:`~sims.control.controller.Reference` into the one the
-controller tracks, from the foot load cells (:class:`sims.plant.sensors.FootLoadSensors`):
+controller tracks, from the foot load cells (:class:`sims.plant.foot_sensors.FootLoadSensors`):
 
 - **sensed contact**: :class:`ContactEstimator`, a threshold with hysteresis (``touch_on_N`` /
   ``touch_off_N``) and a debounce of ``debounce_frames`` control frames on each foot's *support load*:
@@ -311,7 +311,7 @@ class TerrainReflexes:
     def __call__(self, t: float, q: np.ndarray, ref: Reference, force_N: np.ndarray
                  ) -> tuple[Reference, list[ReflexEvent]]:
         """The adapted reference at control time ``t`` (s) from the measured ``q`` and the feet's sensed forces
-        (n_feet, 3; N, each in its foot link's frame, :class:`sims.plant.sensors.FootLoadSensors`)."""
+        (n_feet, 3; N, each in its foot link's frame, :class:`sims.plant.foot_sensors.FootLoadSensors`)."""
         _, X_m = self._kinematics(q[7:])
         contact = self.estimator.update(self.support_loads(q, X_m, np.asarray(force_N, dtype=float)))
         drift_p = self._drift(ref.q_des, ref.v_des)

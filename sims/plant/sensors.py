@@ -1,81 +1,91 @@
-"""Modelled sensors of the plant: a force sensor per foot (LittleDog-style foot force sensing).
+"""What the controller and the log see of the robot (:class:`~sims.plant.realism.Sensors`,
+:class:`~sims.plant.realism.BaseState`): the true state in, the measured state out, once per control frame.
 
-A controller that adapts to terrain it cannot see must learn where the ground is from what the robot
-measures, not from the simulator's contact state. :class:`FootLoadSensors` models a three-axis force
-sensor in each foot's link: it reads the ground force on the foot's contact points (the plant's penalty
-force, summed over the foot's points) in the link's frame (the shank of a point foot, the sole of a flat
-foot), plus seeded zero-mean Gaussian noise on each axis. The controller turns it into the world with its
-own kinematics and base estimate (:class:`sims.control.reflexes.TerrainReflexes`). It is sampled at the
-control instant from the plant's last simulation step (the force computed from the state before that
-step: 0.5-1 ms old), the way a real sensor is read by the control loop.
+- joints: ``q_m = res round((q + n_q) / res)`` (white noise before the encoder's quantization), ``v_m = v + n_v``;
+- base (``noisy_truth``): position ``+ e_p`` (world), orientation ``R exp(e_r)`` (``e_r`` in the base frame),
+  linear and angular velocity ``+ e_v``, ``+ e_w`` (base frame), each error a first-order Gauss-Markov process
+  ``e_{k+1} = a e_k + sqrt(1 - a^2) sigma w_k`` with ``a = exp(-dt / correlation)`` (0 s: white), started from its
+  stationary distribution;
+- torque: the applied torque ``+ n_tau`` (what a joint torque sensor reports; the log's ``tau``).
 
-Parameters are data (:class:`FootSensing`, in the scenario and the log's parameters).
+Every draw comes from one generator (:data:`~sims.plant.realism.SENSOR_STREAM` of the run's seed), in a fixed
+order per frame, so a seed gives the same noise on every machine.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
 
 import numpy as np
+import pinocchio as pin
 
-from pipeline import RobotSpec
-from pipeline.errors import InputError
+from .realism import BaseState, Sensors
 
-__all__ = ["FootLoadSensors", "FootSensing"]
-
-
-@dataclass(frozen=True)
-class FootSensing:
-    """A three-axis foot force sensor per foot: noise standard deviation ``noise_N`` (N) on each axis,
-    zero-mean Gaussian, seeded.
-
-    The default 0.1 N is 0.4% of the quadruped's weight (25 N); a stance foot carries 1-12 N (the crawl
-    unloads the foot it lifts next to about 1 N), and the contact thresholds of
-    :class:`sims.control.reflexes.Reflexes` (1.0 / 0.5 N) sit 5-10 noise standard deviations above zero
-    load (chosen, not from a data sheet).
-    """
-
-    noise_N: float = 0.1
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.noise_N) and self.noise_N >= 0):
-            raise InputError(f"foot sensing noise_N must be finite and >= 0, got {self.noise_N!r}")
-
-    def to_json(self) -> dict[str, float | str]:
-        return {**asdict(self), "measures": "ground force on the foot in its link's frame (N, 3 axes)"}
+__all__ = ["SensorModel"]
 
 
-class FootLoadSensors:
-    """The force sensors of every foot of ``spec`` (in ``spec.feet`` order), read from a :class:`~sims.plant.Plant`.
+class _GaussMarkov:
+    """Three first-order Gauss-Markov errors of standard deviation ``std`` and correlation time ``tau_s``."""
 
-    ``read()`` returns ``(n_feet, 3)`` forces in N, each in its foot link's frame. The noise is drawn from
-    ``numpy.random.default_rng(seed)``: the same scenario and seed give the same readings.
-    """
+    def __init__(self, std: float, tau_s: float, dt_s: float, rng: np.random.Generator) -> None:
+        self.std = std
+        self.a = math.exp(-dt_s / tau_s) if tau_s > 0 else 0.0
+        self.b = math.sqrt(1.0 - self.a**2) * std
+        self.rng = rng
+        self.x = rng.normal(0.0, std, 3) if std > 0 else np.zeros(3)
 
-    def __init__(self, spec: RobotSpec, plant, sensing: FootSensing, seed: int) -> None:
-        self.feet = tuple(spec.feet)
-        self.sensing = sensing
-        self.plant = plant
-        index = {n: i for i, n in enumerate(plant.point_names)}
-        links = {c.name: c.link for c in spec.contact_points}
-        self._points = [np.array([index[p] for p in spec.feet[f]]) for f in self.feet]
-        foot_links = []
-        for f in self.feet:
-            names = {links[p] for p in spec.feet[f]}
-            if len(names) != 1:
-                raise InputError(f"foot {f!r}: its contact points lie on links {sorted(names)}: a foot load cell "
-                                 "needs them on one link")
-            foot_links.append(plant.skel.getBodyNode(names.pop()))
-        self._bodies = foot_links
-        self._rng = np.random.default_rng(seed)
+    def next(self) -> np.ndarray:
+        if self.std > 0:
+            self.x = self.a * self.x + self.b * self.rng.normal(size=3)
+        return self.x
 
-    def read(self) -> np.ndarray:
-        """Each foot's force (n_feet, 3; N): the ground force on its points in its link's frame, plus noise."""
-        F = self.plant.force
-        out = np.empty((len(self.feet), 3))
-        for k, (idx, bn) in enumerate(zip(self._points, self._bodies, strict=True)):
-            out[k] = bn.getWorldTransform().matrix()[:3, :3].T @ F[idx].sum(axis=0)
-        if self.sensing.noise_N > 0:
-            out += self._rng.normal(0.0, self.sensing.noise_N, size=out.shape)
-        return out
+
+class SensorModel:
+    """Measured ``(q, v)`` and torque from the truth, per control frame of ``control_dt_s``."""
+
+    def __init__(self, sensors: Sensors, base: BaseState, effort_Nm: np.ndarray, control_dt_s: float,
+                 rng: np.random.Generator) -> None:
+        self.sensors, self.base = sensors, base
+        self.rng = rng
+        self.res = sensors.resolution_rad
+        effort = np.where(np.isfinite(effort_Nm), effort_Nm, 0.0)
+        self.torque_std_Nm = sensors.torque_noise_fraction * effort
+        noisy = base.source == "noisy_truth"
+        dt = control_dt_s
+        self._base = [
+            _GaussMarkov(base.position_std_m if noisy else 0.0, base.position_correlation_s, dt, rng),
+            _GaussMarkov(base.orientation_std_rad if noisy else 0.0, base.orientation_correlation_s, dt, rng),
+            _GaussMarkov(base.linear_velocity_std_mps if noisy else 0.0, base.linear_velocity_correlation_s, dt, rng),
+            _GaussMarkov(base.angular_velocity_std_radps if noisy else 0.0, base.angular_velocity_correlation_s, dt,
+                         rng),
+        ]
+        self.passthrough = not (sensors.active or base.active)
+
+    def measure(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The state the controller gets (Pinocchio order), from the true ``q (nq,)``, ``v (nv,)``."""
+        if self.passthrough:
+            return q, v
+        s = self.sensors
+        q_m, v_m = q.copy(), v.copy()
+        n = q.shape[0] - 7
+        if s.q_noise_rad > 0:
+            q_m[7:] += self.rng.normal(0.0, s.q_noise_rad, n)
+        if self.res > 0:
+            q_m[7:] = self.res * np.round(q_m[7:] / self.res)
+        if s.v_noise_radps > 0:
+            v_m[6:] += self.rng.normal(0.0, s.v_noise_radps, n)
+        e_p, e_r, e_v, e_w = (g.next() for g in self._base)
+        if self.base.source == "noisy_truth":
+            q_m[0:3] += e_p
+            x, y, z, w = q[3:7].tolist()
+            R = pin.Quaternion(w, x, y, z).toRotationMatrix() @ pin.exp3(e_r)
+            q_m[3:7] = pin.Quaternion(R).coeffs()  # x, y, z, w
+            v_m[0:3] += e_v
+            v_m[3:6] += e_w
+        return q_m, v_m
+
+    def measure_torque(self, tau_Nm: np.ndarray) -> np.ndarray:
+        """The torque a joint torque sensor reports for the applied ``tau_Nm (n,)``."""
+        if self.sensors.torque_noise_fraction <= 0:
+            return tau_Nm
+        return tau_Nm + self.rng.normal(size=tau_Nm.shape) * self.torque_std_Nm

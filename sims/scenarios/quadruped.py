@@ -29,7 +29,7 @@ that the cap binds on every joint, and the two levels differ only in ``kp_cap``:
 balance is off: measured with ``BalanceGains(10, 6)`` the compliant robot falls on flat ground
 after 4 s (on obstacles after 2.4 s), against none without it.
 
-Sensed contact (issue 14): each foot has a load cell (:class:`~sims.plant.sensors.FootSensing`, 0.1 N
+Sensed contact (issue 14): each foot has a load cell (:class:`~sims.plant.foot_sensors.FootSensing`, 0.1 N
 noise) and :class:`~sims.control.reflexes.TerrainReflexes` turns the plan into what the controller
 tracks: the stance set of eq 15 is the feet that sensed their touch-down, a swing stops where it meets
 the ground early and extends down when the ground is late (LittleDog-style; both controllers, the
@@ -63,7 +63,7 @@ from pipeline import RobotModel, RobotSpec
 from ..control.gaits import CrawlGait, crawl_plan
 from ..control.motions import PlannedMotion
 from ..control.reflexes import Reflexes
-from ..plant.sensors import FootSensing
+from ..plant.foot_sensors import FootSensing
 from .scenario import FallCriteria, PlannedSource, Scenario, TerrainSpec
 
 __all__ = ["COMPLIANT_KP_CAP", "DURATION_S", "GAIT", "QUADRUPED_SCENARIOS", "SIM_DT_NS", "STIFF_KP_CAP", "Crawl"]

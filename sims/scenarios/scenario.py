@@ -23,15 +23,17 @@ from pipeline.errors import InputError, UnknownNameError
 from ..control.gains import BalanceGains
 from ..control.motions import Motion, PlannedMotion
 from ..control.reflexes import Reflexes
+from ..plant.foot_sensors import FootSensing
 from ..plant.ground import GroundParams
-from ..plant.sensors import FootSensing
+from ..plant.realism import RealismProfile, realism_profile
 from ..plant.terrain import TERRAINS, Terrain
 
-__all__ = ["CONTROL_DT_NS", "PLAN_CACHE_SIZE", "SIM_DT_NS", "FallCriteria", "MotionSource", "PlannedSource",
-           "PushSchedule", "Scenario", "TerrainSpec"]
+__all__ = ["CONTROL_DT_NS", "NO_VARIATION", "PLAN_CACHE_SIZE", "SEEDED_VARIATION", "SIM_DT_NS", "VARIATION_STREAM",
+           "FallCriteria", "MotionSource", "PlannedSource", "PushSchedule", "Scenario", "TerrainSpec", "Variation"]
 
 CONTROL_DT_NS = 2_000_000  # 500 Hz control, zero-order hold
 SIM_DT_NS = 1_000_000  # 1 kHz simulation
+VARIATION_STREAM = 3  # np.random.default_rng([seed, VARIATION_STREAM]): a run's physical variation
 
 
 class MotionSource(Protocol):
@@ -60,7 +62,9 @@ class PlannedSource:
     A plan costs seconds (inverse kinematics at every frame) and depends only on the source, the robot,
     the control period and the horizon, not on the controller: the last :data:`PLAN_CACHE_SIZE` plans are
     kept (read-only) and given to every run that asks for the same one (the controllers of a scenario, the
-    evaluation's runs recorded in one process). A subclass is a frozen dataclass (hashable, immutable).
+    evaluation's runs recorded in one process); a shorter run of a source planned longer gets the first part of
+    that plan (:meth:`PlannedMotion.first`: the same bit for bit as planning it, since the plan does not depend on
+    its length). A subclass is a frozen dataclass (hashable, immutable).
     """
 
     def plan(self, spec: RobotSpec, model: RobotModel, dt_s: float, duration_s: float) -> PlannedMotion:
@@ -68,8 +72,13 @@ class PlannedSource:
 
     def __call__(self, spec: RobotSpec, model: RobotModel, control_dt_s: float, duration_s: float,
                  horizon_s: float) -> PlannedMotion:
-        key = (self, json.dumps(spec.to_dict(), sort_keys=True), model.mass_scale, control_dt_s, horizon_s)
+        base = (self, json.dumps(spec.to_dict(), sort_keys=True), model.mass_scale, control_dt_s)
+        key = (*base, horizon_s)
         plan = _PLANS.pop(key, None)
+        if plan is None:  # a longer plan of the same source starts with this one (PlannedMotion.first)
+            longer = [k for k in _PLANS if k[:-1] == base and k[-1] > horizon_s]
+            if longer:
+                plan = _PLANS[max(longer, key=lambda k: k[-1])].first(horizon_s + control_dt_s)
         if plan is None:
             plan = self.plan(spec, model, control_dt_s, horizon_s + control_dt_s)
         _PLANS[key] = plan  # (the most recent last)
@@ -117,6 +126,50 @@ class PushSchedule:
 
 
 @dataclass(frozen=True)
+class Variation:
+    """The physical variation a seed draws (uniformly, from ``[seed, VARIATION_STREAM]``): every joint's initial
+    angle moved by up to ``+-joint_rad`` (its part that keeps the feet where they are:
+    :func:`sims.run.initial_state`), the base's initial x-y by up to ``+-base_m`` (its height then set so the lowest
+    contact point sinks the scenario's ``ground_sink_m``, as without variation), and the first push's onset delayed
+    by ``U(0, push_onset_s)`` (the later pushes keep their period). :data:`NO_VARIATION`: the nominal run."""
+
+    joint_rad: float = 0.0
+    base_m: float = 0.0
+    push_onset_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("joint_rad", "base_m", "push_onset_s"):
+            val = getattr(self, name)
+            if not (isinstance(val, int | float) and math.isfinite(val) and val >= 0):
+                raise InputError(f"variation {name} must be a finite number >= 0, got {val!r}")
+
+    @property
+    def active(self) -> bool:
+        return self.joint_rad > 0 or self.base_m > 0 or self.push_onset_s > 0
+
+    def draw(self, seed: int, n_joints: int) -> dict[str, Any]:
+        """This seed's draw: ``{"push_delay_s": float, "joint_rad": (n,) list, "base_xy_m": [2]}`` (the push delay
+        first, so it does not depend on the robot: :meth:`push_delay_s`)."""
+        rng = np.random.default_rng([seed, VARIATION_STREAM])
+        delay = float(self.push_onset_s * rng.uniform(0.0, 1.0))
+        u = rng.uniform(-1.0, 1.0, n_joints + 2)
+        return {"push_delay_s": delay, "joint_rad": (self.joint_rad * u[:n_joints]).tolist(),
+                "base_xy_m": (self.base_m * u[n_joints:]).tolist()}
+
+    def push_delay_s(self, seed: int) -> float:
+        """The first push's delay this seed draws (s): the same as :meth:`draw`'s."""
+        return self.draw(seed, 0)["push_delay_s"]
+
+    def to_json(self) -> dict[str, float]:
+        return {"joint_rad": self.joint_rad, "base_m": self.base_m, "push_onset_s": self.push_onset_s}
+
+
+NO_VARIATION = Variation()
+#: the evaluation's seeded variation: a few mrad and mm of initial posture (a robot never starts twice the same)
+SEEDED_VARIATION = Variation(joint_rad=0.003, base_m=0.003)
+
+
+@dataclass(frozen=True)
 class FallCriteria:
     """A fall: base below ``min_height_fraction`` of nominal, or base tilted more than ``max_tilt_rad``."""
 
@@ -161,6 +214,12 @@ class Scenario:
     drift_velocity: str = "measured"  # eq 15's Jdot_C qd at the measured or the planned velocity (ControllerConfig)
     weights: Mapping[str, float] = field(default_factory=dict)  # for controller "pdff_weighted"
     balance: BalanceGains | None = None
+    # eq 19-20 only: the PD's reference integrated from qdd_d, pulled to the plan with this time constant (0: the PD
+    # tracks the plan); PD only reaches the balance task through it (ControllerConfig.reference_leak_s)
+    reference_leak_s: float = 0.0
+    # eq 19-20 only: the PD tracks the plan corrected by the balance task at the position level (both controllers:
+    # the task reaches PD only through its reference; ControllerConfig.balance_reference)
+    balance_reference: bool = False
     pushes: PushSchedule | None = None
     fall: FallCriteria = field(default_factory=FallCriteria)
     ground_sink_m: float = 0.002
@@ -175,6 +234,11 @@ class Scenario:
     reflexes: Reflexes | None = None
     # per controller, fields that differ from the scenario's (e.g. {"pd": {"gain_kp_cap": 1.0}})
     controller_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    # the plant's realism (sims.plant.realism): None is the robot's "ideal" preset, the exact-model upper bound
+    plant: RealismProfile | None = None
+    variation: Variation = NO_VARIATION  # what the seed varies physically (initial posture, push onset)
+    # keep the controller within the URDF torque limits and the contact-force limits (sims.control.limits)
+    within_limits: bool = True
 
     def __post_init__(self) -> None:
         if not (isinstance(self.sim_dt_ns, int) and self.sim_dt_ns > 0 and CONTROL_DT_NS % self.sim_dt_ns == 0):
@@ -196,6 +260,15 @@ class Scenario:
 
     def with_overrides(self, **kw: Any) -> Scenario:
         return replace(self, **kw)
+
+    @property
+    def realism(self) -> RealismProfile:
+        """The plant's realism profile (the robot's ``ideal`` preset when none is set)."""
+        return self.plant if self.plant is not None else realism_profile(self.robot, "ideal")
+
+    def with_plant(self, name: str, overrides: Mapping[str, Any] | None = None) -> Scenario:
+        """This scenario on the robot's realism preset ``name`` (``ideal`` | ``realistic``) with overrides."""
+        return replace(self, plant=realism_profile(self.robot, name, overrides))
 
     def for_controller(self, controller: str) -> Scenario:
         """This scenario as ``controller`` runs it: with the fields ``controller_overrides`` gives it."""
@@ -221,14 +294,20 @@ class Scenario:
             "contact_mode": self.contact_mode,
             "weights": dict(self.weights),
             "balance": None if self.balance is None else self.balance.to_json(),
+            "reference_leak_s": self.reference_leak_s,
+            "balance_reference": self.balance_reference,
             "pushes": None if self.pushes is None else self.pushes.to_json(),
             "fall": self.fall.to_json(),
             "seed": self.seed,
+            "plant": self.realism.to_json(),
+            "within_limits": self.within_limits,
         }
         if self.foot_sensing is not None:
             out["foot_sensing"] = self.foot_sensing.to_json()
         if self.reflexes is not None:
             out["reflexes"] = self.reflexes.to_json()
+        if self.variation.active:
+            out["variation"] = self.variation.to_json()
         if self.terrain is not None:
             out["terrain"] = self.terrain.build(self.seed).description
             out["controller_overrides"] = {c: dict(o) for c, o in self.controller_overrides.items()}

@@ -38,7 +38,7 @@ def _steady(m: Measured, stems: list[str]) -> set[str]:
 
 def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any]:
     rep = res["replay"]
-    nominal = [r.stem for r in m.runs if r.mass_scale == 1.0]
+    nominal = [r.stem for r in m.runs if r.study and r.mass_scale == 1.0]  # seed 0 of each profile
     ff_err = [rep[s]["tau_ff_max_error_Nm"] for s in nominal if rep[s]["tau_ff_max_error_Nm"] is not None]
     cf = {s: rep[s]["contact_force_error_rms_N"] for s in nominal
           if all(v is not None for v in rep[s]["contact_force_error_rms_N"].values())}
@@ -46,6 +46,7 @@ def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any]:
     biped_cf = {s: v for s, v in cf.items() if s in steady}
     return {
         "rms_N": cf,
+        "est_over_eq6": {k: ratio(v["eq17-diff"], v["eq6"]) for k, v in cf.items()},  # eq 17 estimated / eq 6
         "claims": {
             "feedforward_reproduced": {"statement": "the replayed eq-15 torque equals the logged feedforward "
                                                     "(max error < 1e-9 N m in every log)", "paper": None,
@@ -71,7 +72,7 @@ def markdown(cf: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
          "|---|---|---|---|---|---|"]
     for s, v in cf["rms_N"].items():
         L.append(f"| {s} | {fmt(v['pred'])} | {fmt(v['eq17-diff'])} | {fmt(v.get('momentum'))} | {fmt(v['eq6'])} | "
-                 f"{fmt(ratio(v['eq17-diff'], v['eq6']), '.2f')} |")
+                 f"{fmt(cf['est_over_eq6'][s], '.2f')} |")
     return [*L, *claims_md(cf["claims"]),
             "", "Falls and slips make the forces leave the model (sliding feet, a toppling robot), so errors there "
             "are large for every method; the standing and squatting logs show the methods' accuracy.", ""]

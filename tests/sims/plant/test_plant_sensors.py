@@ -1,4 +1,4 @@
-"""The foot load cells (:class:`sims.plant.sensors.FootLoadSensors`) and the plant's contact numerics."""
+"""The foot load cells (:class:`sims.plant.foot_sensors.FootLoadSensors`) and the plant's contact numerics."""
 
 from __future__ import annotations
 
