@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..identify.calibrate import calibrate
-from ..identify.run import IdentifyConfig
+from ..identify.run import ACCELERATIONS, IdentifyConfig
 from .common import replay_config, replay_options
 
 __all__ = ["add_parser", "format_result", "run"]
@@ -37,6 +37,10 @@ def add_parser(sub: Any) -> None:
                    help="the last fraction F of each log's frames is held out for the residual check (default 0.3)")
     r.add_argument("--no-friction", action="store_true",
                    help="no joint friction regressors (default: Coulomb + viscous per joint)")
+    r.add_argument("--acceleration", choices=ACCELERATIONS, default="forward",
+                   help="an fbid log's accelerations: the forward difference of its velocities (default; exact for a "
+                        "noise-free simulation) or 'smooth', the zero-phase smoothing derivative at --force-cutoff-hz "
+                        "with the velocities and torques smoothed alike (a log of noisy sensors)")
 
 
 def format_result(s: dict[str, Any], out: Path) -> str:
@@ -50,7 +54,8 @@ def format_result(s: dict[str, Any], out: Path) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = IdentifyConfig(holdout=args.holdout, friction=not args.no_friction, replay=replay_config(args))
+    config = IdentifyConfig(holdout=args.holdout, friction=not args.no_friction, replay=replay_config(args),
+                            acceleration=args.acceleration)
     say = None if args.quiet else (lambda msg: print(f"fbid identify: {msg}", file=sys.stderr))
     _, s = calibrate(args.logs, config, args.out, report=args.report, summary_path=args.summary, progress=say)
     if not args.quiet:

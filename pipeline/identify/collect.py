@@ -48,6 +48,7 @@ from ..io.source import FrameBatch, FrameSource
 from ..replay.context import ReplayContext
 from ..replay.steps import ContactSets, contact_sets
 from ..replay.window import BatchWindow, ContextSpan, windows
+from ..state.differentiate import SmoothingDifferentiator
 from .accumulate import RowFactor
 from .regressor import projected_rows
 from .solve import JACKKNIFE_BLOCKS
@@ -127,8 +128,11 @@ def _near(t_ns: np.ndarray, stamps: np.ndarray, guard_ns: int) -> np.ndarray:
 class _Pass:
     """The state of one log's pass (see :func:`collect`)."""
 
-    def __init__(self, ctx: ReplayContext, out: LogRows, first_test: int, friction: bool, alpha: float) -> None:
-        self.ctx, self.out, self.first_test, self.friction, self.alpha = ctx, out, first_test, friction, alpha
+    def __init__(self, ctx: ReplayContext, out: LogRows, first_test: int, friction: bool, alpha: float,
+                 smoother: SmoothingDifferentiator | None = None) -> None:
+        self.ctx, self.out, self.first_test, self.friction = ctx, out, first_test, friction
+        self.smoother = smoother
+        self.alpha = 0.0 if smoother is not None else alpha  # a zero-phase smoothing is centred on its frame
         self.index = 0  # stream position of the batch's first frame
         self.intervals: list[tuple[int, int, str]] = []
         pm = ctx.model.model
@@ -180,18 +184,29 @@ class _Pass:
         q = np.array([pin.interpolate(pm, frames.q[i], frames.q[j], self.alpha) for i, j in zip(at, nxt, strict=True)])
         return replace(batch, q=q, v=batch.v + self.alpha * (frames.v[nxt] - batch.v))
 
+    def motion(self, window: BatchWindow) -> tuple[np.ndarray, FrameBatch]:
+        """The batch's acceleration and the state and torque its rows use: a robot log's own (its smoothing
+        derivative); with a smoother (``--acceleration smooth``: an fbid log with noisy sensors) the zero-phase
+        smoothed ``v``, its derivative and the torque smoothed alike (the same filter on both sides of the
+        equations, so that their noise does not bias the fit: a noisy ``v`` in the viscous regressor would shrink
+        the viscous friction); else the forward difference of the logged velocities at the effective state."""
+        batch, frames = window.batch, window.frames
+        if batch.qdd is not None:
+            return batch.qdd, batch
+        if self.smoother is not None and frames.tau is not None:
+            v, qdd = self.smoother(frames.t_ns, frames.v, orders=(0, 1), at=window.at)
+            (tau,) = self.smoother(frames.t_ns, frames.tau, orders=(0,), at=window.at)
+            return qdd, replace(batch, v=v, tau=tau)
+        return forward_difference_acceleration(frames.t_ns, frames.v, window.at), self.effective_state(window)
+
     def add(self, window: BatchWindow) -> None:
         """Rows of the kept frames of the window's batch."""
         out, batch = self.out, window.batch
         if batch.tau is None:
             raise InputError(f"{self.ctx.log.source}: the log has no joint efforts (torques): nothing to identify "
                              "inertial parameters from")
-        if batch.qdd is not None:
-            qdd = batch.qdd
-        else:
-            qdd = forward_difference_acceleration(window.frames.t_ns, window.frames.v, window.at)
+        qdd, batch = self.motion(window)
         why = self.reasons(window, qdd)
-        batch = batch if batch.qdd is not None else self.effective_state(window)
         for reason in np.unique(why[why != ""]):
             out.frames[str(reason)] += int(np.sum(why == reason))
         pos = self.index + np.arange(batch.n_frames)
@@ -246,16 +261,18 @@ def difference_time(source: FrameSource) -> float:
 
 
 def collect(source: FrameSource, ctx: ReplayContext, n_frames: int, holdout: float, friction: bool,
-            batch_frames: int) -> LogRows:
+            batch_frames: int, smooth_hz: float | None = None) -> LogRows:
     """The rows of every kept frame of ``source`` (module docstring); ``n_frames``: the log's frame count (the time
-    split falls at frame ``floor((1 - holdout) n_frames)``)."""
+    split falls at frame ``floor((1 - holdout) n_frames)``); ``smooth_hz``: an fbid log's accelerations from the
+    zero-phase smoothing derivative of this cut-off (:meth:`_Pass.motion`) instead of the forward difference."""
     n = ctx.model.n_joints
     width = 10 * (ctx.model.model.njoints - 1) + (2 * n if friction else 0) + 1
     out = LogRows(ctx.log.source, width, n)
     first_test = int(np.floor((1.0 - holdout) * n_frames))
-    p = _Pass(ctx, out, first_test, friction, difference_time(source))
+    smoother = None if smooth_hz is None else SmoothingDifferentiator(smooth_hz)
+    p = _Pass(ctx, out, first_test, friction, difference_time(source), smoother)
     p.intervals = _event_intervals(source)
-    span = ContextSpan(frames=1, seconds=SWITCH_GUARD_S)
+    span = ContextSpan(frames=1, seconds=max(SWITCH_GUARD_S, 0.0 if smoother is None else smoother.half_width_s))
     for window in windows(source.batches(batch_frames), span, span):
         p.add(window)
     return out

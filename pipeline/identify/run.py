@@ -32,29 +32,36 @@ from .collect import LogRows, collect
 from .regressor import reference_rows
 from .solve import Directions, ParameterSpace, Solution, Subspaces, analyse, solve
 
-__all__ = ["IdentificationResult", "IdentifyConfig", "Prior", "identify"]
+__all__ = ["ACCELERATIONS", "IdentificationResult", "IdentifyConfig", "Prior", "identify"]
 
 REFERENCE_STATES = 3  # random states per contact set for the reference null spaces: this many x the needed rows
 #: Rounds of holding at zero the friction parameters the data ask to be negative (an artefact: friction takes up
 #: whatever is proportional to the joint velocity or its sign, such as a slightly mistimed acceleration) and
 #: refitting the rest; a held parameter stays held, so the rounds end.
 MAX_FRICTION_ROUNDS = 4
+ACCELERATIONS = ("forward", "smooth")
 _KINEMATICS_ATOL = 1e-9  # m / rad: joint placements of the prior and a log's model must agree to this
 
 
 @dataclass(frozen=True)
 class IdentifyConfig:
     """How to identify: ``holdout`` (the last fraction of each log's frames, by time, held out for the residual
-    check; 0: none), ``friction`` (Coulomb + viscous per joint as extra regressors), and the replay's config (contacts,
-    eq-16 weights of the per-joint residual, the robot-log options; ``replay.robot.urdf``: the prior URDF)."""
+    check; 0: none), ``friction`` (Coulomb + viscous per joint as extra regressors), the replay's config (contacts,
+    eq-16 weights of the per-joint residual, the robot-log options; ``replay.robot.urdf``: the prior URDF), and an
+    fbid log's ``acceleration``: the forward difference of its velocities (exact for a noise-free simulation) or
+    the zero-phase smoothing derivative at ``replay.force_cutoff_hz`` with ``v`` and the torque smoothed alike (a
+    log of noisy sensors; a robot log always has its own smoothed state)."""
 
     holdout: float = 0.3
     friction: bool = True
     replay: ReplayConfig = field(default_factory=ReplayConfig)
+    acceleration: str = "forward"  # an fbid log's: "forward" difference, or "smooth" (replay.force_cutoff_hz)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.holdout, int | float) and 0.0 <= self.holdout < 0.9):
             raise InputError(f"--holdout must be a fraction in [0, 0.9), got {self.holdout!r}")
+        if self.acceleration not in ACCELERATIONS:
+            raise InputError(f"--acceleration must be one of {', '.join(ACCELERATIONS)}, got {self.acceleration!r}")
 
 
 @dataclass(frozen=True)
@@ -193,7 +200,8 @@ def _identify(logs: Sequence[str | Path], config: IdentifyConfig,
                 _same_kinematics(prior.model.model, ctx.model.model, str(path))
             n = _frame_count(path, config, source)
             say(f"{path}: {n} frames")
-            rows.append(collect(source, ctx, n, config.holdout, config.friction, config.replay.batch_frames))
+            smooth_hz = config.replay.force_cutoff_hz if config.acceleration == "smooth" else None
+            rows.append(collect(source, ctx, n, config.holdout, config.friction, config.replay.batch_frames, smooth_hz))
     assert prior is not None
     used = sum(lr.frames["train"] for lr in rows)
     if used == 0:
