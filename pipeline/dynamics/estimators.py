@@ -120,5 +120,12 @@ def momentum_residual(t_ns: np.ndarray, p: np.ndarray, tau: np.ndarray, g: np.nd
     Returns:
         ``(M, nv)``; NaN where the window holds too few samples.
     """
-    P = p - momentum_impulses(t_ns, tau, g, CTv)
-    return differentiator(t_ns, P, orders=(1,), at=at)[0]
+    B = momentum_impulses(t_ns, tau, g, CTv)
+    # The impulse grows with the window's length (gravity alone: m g per second), and the derivative weights
+    # amplify its rounding: the same frame would differ with the window's start (a batch's) by ~1e-9 N. Its mean
+    # rate over the window is taken out before the derivative and added back after (a local polynomial of degree
+    # >= 1 differentiates a line exactly): the same value, differentiated from a small signal.
+    span_s = (float(t_ns[-1] - t_ns[0]) / NS_PER_S) if len(t_ns) > 1 else 0.0
+    rate = B[-1] / span_s if span_s > 0 else np.zeros(B.shape[1])
+    line = np.outer((t_ns - t_ns[0]).astype(float) / NS_PER_S, rate)
+    return differentiator(t_ns, p - (B - line), orders=(1,), at=at)[0] - rate
