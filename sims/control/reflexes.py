@@ -66,6 +66,11 @@ from .gaits import foot_reference, leg_columns
 
 __all__ = ["ContactEstimator", "Reflexes", "TerrainReflexes"]
 
+
+def _finite_or_none(t_s: float) -> float | None:
+    """An event's time: None where there is none (no planned touch-down: ``inf``; a log's JSON has no inf)."""
+    return t_s if math.isfinite(t_s) else None
+
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 IK_ITERS = 10  # Gauss-Newton steps of the leg IK per frame, from the plan's joints (converges in 2-4)
 IK_TOL_M = 1e-10  # ... to this residual (m, rad)
@@ -262,7 +267,7 @@ class TerrainReflexes:
             st.mode, st.lost, st.t0 = STANCE, 0, t
             st.o0 = p_plan + offset  # the target at touch-down (world), where the settling starts
             st.hold = p_meas - np.array([0.0, 0.0, c.preload_m])
-            return "touchdown", {"foot": foot, "timing": timing, "planned_t_s": st.t_land,
+            return "touchdown", {"foot": foot, "timing": timing, "planned_t_s": _finite_or_none(st.t_land),
                                  "height_m": float(p_meas[2] + self._z_plan)}
 
         lift_off = st.planned and not planned
@@ -286,7 +291,7 @@ class TerrainReflexes:
                 if contact:
                     return touch("on_time")
                 st.mode, st.o0, st.t0 = SEARCH, offset.copy(), t
-                return "search", {"foot": foot, "planned_t_s": st.t_land}
+                return "search", {"foot": foot, "planned_t_s": _finite_or_none(st.t_land)}
             T = st.t_land - st.t0
             if contact and st.airborne and (t - st.t0) >= c.early_phase * T:
                 return touch("early")
