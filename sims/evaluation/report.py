@@ -87,7 +87,7 @@ def build_results(m: Measured) -> dict[str, Any]:
                     for stem, info in m.log_info.items()}
     res["logs"] = {run.stem: run.to_json() for run in m.runs}
     res["realism"] = realism_table()
-    res["feasibility"] = feasibility_table(res)
+    res["feasibility_runs"] = feasibility_table(res)  # per cell (results["feasibility"]: per log, the replay's checks)
     return res
 
 
@@ -178,7 +178,7 @@ def feasibility_table(r: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 
 def _feasibility_md(r: Mapping[str, Any]) -> list[str]:
-    rows = r.get("feasibility") or []
+    rows = r.get("feasibility_runs") or []
     if not rows:
         return []
     L = ["## Feasibility of what the runs asked for", "",
