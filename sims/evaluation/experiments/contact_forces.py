@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from pipeline.replay.config import ReplayConfig
+
 from ..figures import new_figure
 from .common import Experiment, FigureInputs, Measured, claims_md, fmt, ratio
 
@@ -46,6 +48,7 @@ def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any]:
     biped_cf = {s: v for s, v in cf.items() if s in steady}
     return {
         "rms_N": cf,
+        "force_cutoff_hz": ReplayConfig().force_cutoff_hz,  # the window of momentum and eq17-smooth
         "est_over_eq6": {k: ratio(v["eq17-diff"], v["eq6"]) for k, v in cf.items()},  # eq 17 estimated / eq 6
         "claims": {
             "feedforward_reproduced": {"statement": "the replayed eq-15 torque equals the logged feedforward "
@@ -67,7 +70,8 @@ def markdown(cf: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
          "Per-foot RMS error (N) against the simulator's ground truth: eq 17 *predicted* (from `qdd_des` and the "
          "feedforward, what the controller believes), eq 17 *estimated* (from the measured accelerations and the "
          "applied torque: no force sensor) and the eq-6 baseline (constrained dynamics under the applied torque).",
-         "`momentum` (the replay's default estimate) is the generalized-momentum balance over a 20 Hz window.",
+         f"`momentum` (the replay's default estimate) is the generalized-momentum balance over a "
+         f"{cf['force_cutoff_hz']:g} Hz window.",
          "", "| log | eq 17 predicted | eq 17 estimated (forward difference) | momentum | eq 6 | estimated / eq 6 |",
          "|---|---|---|---|---|---|"]
     for s, v in cf["rms_N"].items():

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import pandas as pd
 
 from pipeline.replay.compare import DEFAULT_LEVELS, aggregate, compare_estimators, figure, markdown, write_comparison
+from pipeline.replay.config import ReplayConfig
 
 from .common import Experiment, FigureInputs, Measured, claims_md
 
@@ -51,6 +52,7 @@ def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
             "paper": None, "ours": bool(mom < BOUND_N and 10 * mom <= diff), "momentum_N": mom,
             "eq17_diff_N": diff}
     return {"rms_N": table, "us_per_frame": us, "segment_s": SEGMENT_S, "seeds": SEEDS, "claims": claims,
+            "force_cutoff_hz": ReplayConfig().force_cutoff_hz,
             "aggregate": agg.to_dict("records"), "files": ["estimators.md", "estimators.parquet", "estimators.png"]}
 
 
@@ -61,7 +63,8 @@ def section(e: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
             "level: seeded Gaussian noise on every joint velocity (v, rad/s), at the last level also on the joint "
             "positions (q, rad) and torques (tau, N m); the base state exact. Per-foot RMS error against the "
             "simulator's truth (N), median (range over seeds).", "", markdown(agg),
-            "`momentum` and `eq17-smooth` share the 20 Hz window: velocity noise reaches both alike, torque noise only "
+            f"`momentum` and `eq17-smooth` share the {e['force_cutoff_hz']:g} Hz window: velocity noise reaches both "
+            "alike, torque noise only "
             "eq17-smooth (momentum integrates the torque). eq 6 needs no acceleration and ignores velocity noise, but "
             "assumes rigid, non-slipping contacts (stepping) and amplifies torque noise.",
             *claims_md(e["claims"]), ""]

@@ -85,3 +85,43 @@ def test_fbid_identify_writes_the_calibrated_urdf_and_refuses_bad_input(short_lo
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("fbid: ") and named in err[0], err
     assert list(bad.iterdir()) == []
+
+
+#: The fast squat (3 s) with white noise of this standard deviation on the logged joint velocities (the realistic
+#: biped's encoders-and-differencing class, sims.plant.realism); nothing else differs from the ideal plant.
+VELOCITY_NOISE_RADPS = 0.01
+#: The smoothed acceleration's held-out residual (identified) at most this fraction of the forward difference's.
+#: Measured: 0.567 vs 4.25 N m RMS (9 vs 3 combinations identified).
+SMOOTH_OVER_FORWARD = 0.25
+#: Its prior's held-out residual at most this multiple of the noise-free log's (measured 1.34 vs 1.29 N m: the
+#: smoothing leaves the model error, not the noise; the forward difference gives 10.9 N m).
+SMOOTH_PRIOR_OVER_NOISE_FREE = 1.5
+
+
+@pytest.mark.slow  # simulates seconds of a log
+def test_noisy_velocities_are_identified_from_the_smoothed_acceleration(squat, prior, tmp_path):
+    """An fbid log whose velocities carry sensor noise: the forward difference turns the noise into accelerations
+    (the prior's held-out residual grows 8x over the noise-free log's, and what it identifies predicts badly);
+    ``acceleration="smooth"`` (zero-phase smoothing derivative, v and tau smoothed alike) brings the prior's residual
+    back to the noise-free log's and identifies combinations that predict the held-out frames far better."""
+    from dataclasses import replace
+
+    from pipeline import LogWriter
+    from sims.plant.realism import realism_profile
+    from sims.run import McapSink, prepare, simulate
+    from sims.scenarios import get_scenario
+
+    scenario = get_scenario("biped_squat_fast").with_overrides(
+        plant=realism_profile("biped", "ideal", {"sensors.v_noise_radps": VELOCITY_NOISE_RADPS}))
+    setup = prepare(scenario, "pdff", duration_s=3.0)
+    noisy = tmp_path / "noisy.mcap"
+    with LogWriter(noisy, setup.header) as w:
+        simulate(setup, McapSink(w))
+    clean = squat.residuals()["test"]  # the same squat, noise-free
+    forward = identify([noisy], config(urdf=prior)).residuals()["test"]
+    smooth_res = identify([noisy], replace(config(urdf=prior), acceleration="smooth"))
+    smooth = smooth_res.residuals()["test"]
+    assert forward["prior"] > 5 * clean["prior"], (forward, clean)
+    assert smooth["prior"] <= SMOOTH_PRIOR_OVER_NOISE_FREE * clean["prior"], (smooth, clean)
+    assert smooth["identified"] <= SMOOTH_OVER_FORWARD * forward["identified"], (smooth, forward)
+    assert smooth["identified"] < smooth["prior"] and smooth_res.directions.identified.sum() >= 5

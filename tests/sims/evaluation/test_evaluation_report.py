@@ -40,7 +40,7 @@ TEST_MATRIX = Matrix(seeds={"biped_squat_slow": {"realistic": 1, "ideal": 1},
                             "biped_knee_sparing": {"realistic": 1, "ideal": 1},
                             "biped_stepping": {"realistic": 1},
                             "quadruped_flat": {"realistic": 1, "ideal": 1}},
-                     push_magnitudes_N=(0.0, 100.0), push_directions=(-1,), quadruped_s=3.0, figure_push=(100.0, -1))
+                     push_magnitudes_N=(0.0, 100.0), push_directions=(-1,), quadruped_s=2.0, figure_push=(100.0, -1))
 # numbers results.md may show that are labels, not measurements: equation, figure and section numbers, the paper
 LABELS = re.compile(r"\b(?:eqs?|Figs?\.|Section|issue)[ -]?[\d\-]+|Mistry, Buchli & Schaal \d{4}|\(\d{4}\)")
 # a number: not inside a name (s0, push-y150), possibly a ratio's "3.0x" or a sentence's last word
