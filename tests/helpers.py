@@ -10,7 +10,7 @@ import socket
 import subprocess
 import time
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -187,6 +187,27 @@ def receiver(path: Path, *args: str) -> Iterator[tuple[str, subprocess.Popen[byt
         yield f"rerun+http://127.0.0.1:{port}/proxy", proc
     finally:
         stop(proc)
+
+
+def wait_received(path: Path, complete: Callable[[dict[tuple[str, bool], pd.DataFrame]], bool]) -> None:
+    """Before the receiver is stopped: wait until what it wrote to ``path`` satisfies ``complete`` (its
+    :func:`entity_rows`). The sender's flush returns when the data left it; the receiver writes what it gets as it
+    gets it, and on a busy machine it lags (a stop sent at once cut the recording short). A condition, not a time:
+    at most START_TIMEOUT_S, after which the test's own assertions report what is missing."""
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        try:
+            if path.exists() and complete(entity_rows(path)):
+                return
+        except Exception:  # a file the receiver is still writing may end mid-message
+            pass
+        time.sleep(0.1)
+
+
+def same_row_counts(expected: Path) -> Callable[[dict[tuple[str, bool], pd.DataFrame]], bool]:
+    """A :func:`wait_received` condition: every entity of the recording ``expected`` with as many rows."""
+    want = {k: len(v) for k, v in entity_rows(expected).items() if k[0] != "/__properties"}
+    return lambda rows: all(len(rows.get(k, ())) >= n for k, n in want.items())
 
 
 def entity_rows(path: Path) -> dict[tuple[str, bool], pd.DataFrame]:

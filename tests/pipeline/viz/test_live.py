@@ -18,7 +18,17 @@ from typing import Any
 
 import numpy as np
 import pytest
-from helpers import RERUN, START_TIMEOUT_S, default_sigint, entity_rows, free_port, receiver, stop
+from helpers import (
+    RERUN,
+    START_TIMEOUT_S,
+    default_sigint,
+    entity_rows,
+    free_port,
+    receiver,
+    same_row_counts,
+    stop,
+    wait_received,
+)
 
 import pipeline.viz.live as live
 from pipeline.cli import main
@@ -63,6 +73,7 @@ def test_connect_streams_what_the_rrd_holds(log: Path, tmp_path: Path) -> None:
     got = tmp_path / "received.rrd"
     with receiver(got) as (url, _):
         assert main(["replay", str(log), "--connect", url, "--rrd", str(tmp_path / "out.rrd"), "--quiet"]) == 0
+        wait_received(got, same_row_counts(tmp_path / "out.rrd"))
     assert_same_recording(got, tmp_path / "out.rrd")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

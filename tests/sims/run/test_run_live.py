@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from helpers import entity_rows, free_port, receiver
+from helpers import entity_rows, free_port, receiver, wait_received
 
 from pipeline import open_log
 from sims.cli import main
@@ -19,6 +19,9 @@ def test_run_streams_robot_forces_and_torques_as_it_runs(tmp_path: Path) -> None
     with receiver(got) as (url, _):
         assert main(["run", "biped_stepping", "--controller", "pdff", "--duration", "0.3", "--out", str(log),
                      "--quiet", "--connect", url]) == 0
+        with open_log(log) as r:
+            frames = len(r.read_control().t_ns)
+        wait_received(got, lambda rows: len(rows.get(("/torques/l_knee_flex", False), ())) >= frames)
     rows = entity_rows(got)
     with open_log(log) as r:
         c, t = r.read_control(), r.read_truth()
