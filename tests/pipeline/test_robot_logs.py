@@ -94,6 +94,7 @@ def _decoded(path: Path) -> dict[str, np.ndarray]:
     return {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
 
 
+@pytest.mark.slow  # simulates seconds of a motion
 def test_every_format_decodes_to_the_same_frames(stepping_copies):
     """The four formats of the same copy (ROS 2 MCAP file, rosbag2 sqlite3 and mcap folders, ROS 1 bag) decode to
     the same frames bit for bit: the same stamps, joints, pose, IMU (and so, the replay being a function of them,
@@ -199,6 +200,7 @@ def test_fbid_log_read_by_its_standard_topics(logs, tmp_path):
     assert c.agreement == 1.0 and c.rms_fraction("eq17_smooth") <= SQUAT_EST_BOUND
 
 
+@pytest.mark.slow  # simulates seconds of a motion
 def test_inspect_names_roles_rates_and_what_is_missing(stepping_copies, capsys):
     """``fbid inspect`` on a rosbag2 folder: the role of each topic, its rate and jitter, the missing roles."""
     path = stepping_copies["rosbag2-sqlite3"]

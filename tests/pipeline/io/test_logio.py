@@ -242,6 +242,7 @@ def log(tmp_path_factory: pytest.TempPathFactory, header: LogHeader, run: dict[s
 # ---------------------------------------------------------------------------------------------
 # Encoding: our CDR bytes against mcap_ros2's serializer and decoder
 # ---------------------------------------------------------------------------------------------
+@pytest.mark.slow  # decodes or simulates whole logs
 def test_cdr_bytes_equal_mcap_ros2_serializer(log: Path, header: LogHeader, run: dict[str, np.ndarray]) -> None:
     """Every message the writer produced (all 11 types, random values) is byte-identical to what mcap_ros2's
     generic serializer makes from the same values and the schema text embedded in the file (the TF values from
@@ -341,6 +342,7 @@ def decoded(log: Path, run: dict[str, np.ndarray]) -> Iterator[tuple[Any, str, i
             yield channel, channel.topic, k, m
 
 
+@pytest.mark.slow  # decodes or simulates whole logs
 def test_mcap_ros2_decoder_reads_every_channel(log: Path, header: LogHeader, run: dict[str, np.ndarray]) -> None:
     """mcap_ros2's decoder (an independent reader of the embedded schemas) decodes every channel of the log's own
     messages to the values written (the standard ones: the next test)."""

@@ -51,6 +51,7 @@ def test_standing_eq17_forces_match_the_plant_per_foot(standing):
         np.testing.assert_allclose(pred[:, sl].sum(axis=1), truth[:, sl].sum(axis=1), atol=0.02 * mg)
 
 
+@pytest.mark.slow  # simulates seconds of a motion
 def test_slow_squat_feedforward_tracks_3x_better_with_the_same_gains(sim_run):
     """Slow squat, same gains: PD+FF tracks hip, knee and ankle flexion at least 3x better (RMS) than PD."""
     _, pd, _ = sim_run("biped_squat_slow", "pd", 3.0)
@@ -59,6 +60,7 @@ def test_slow_squat_feedforward_tracks_3x_better_with_the_same_gains(sim_run):
     assert np.all(rms_ff * 3 < rms_pd), (rms_pd, rms_ff)
 
 
+@pytest.mark.slow  # simulates seconds of a motion
 def test_feedforward_keeps_accuracy_with_4x_lower_stiffness(sim_run):
     """Compliance at equal accuracy: PD+FF with a quarter of the stiffness (half the damping) still tracks
     better than PD at full gains."""
@@ -67,6 +69,7 @@ def test_feedforward_keeps_accuracy_with_4x_lower_stiffness(sim_run):
     assert np.all(_rms(soft) < _rms(pd)), (_rms(soft), _rms(pd))
 
 
+@pytest.mark.slow  # simulates seconds of a motion
 def test_fast_squat_pd_falls_and_feedforward_does_not(sim_run):
     """Fast (5x) squat: PD only falls (a fall event is recorded); PD+FF stays up for the whole 3 s run."""
     r_pd, sink_pd, _ = sim_run("biped_squat_fast", "pd", 3.0)

@@ -34,6 +34,7 @@ def flat_pdff(sim_run):
     return sim_run("quadruped_flat", "pdff", FLAT_S)
 
 
+@pytest.mark.slow  # simulates seconds of a motion
 def test_flat_ground_pdff_walks_forward_without_falling(flat_pdff):
     """Compliant PD + feedforward on flat ground: no fall, and the base walks at least 7 cm forward
     in 5.2 s (the plan: 0.5 s standing, then 0.08 m per 3.6 s cycle, the body shifting ahead of the
@@ -50,6 +51,7 @@ def test_flat_ground_pdff_walks_forward_without_falling(flat_pdff):
     assert _count(result, "contact_switch") == 10  # five steps: a lift-off and a touch-down each
 
 
+@pytest.mark.slow  # simulates seconds of a motion
 def test_feedforward_carries_most_of_the_torque_on_flat_ground(flat_pdff):
     """Paper Fig. 11: the feedforward is the main contributor. Share
     ``sum |tau_ff| / (sum |tau_ff| + sum |tau_fb|)`` over the run above 0.55 (measured 0.69 here and
