@@ -365,10 +365,9 @@ PRESETS: dict[str, dict[str, RealismProfile]] = {
 
 
 def realism_profile(robot: str, name: str = "ideal", overrides: Mapping[str, Any] | None = None) -> RealismProfile:
-    """The preset ``name`` of ``robot`` with ``overrides`` (``{"effect.field": value}``) applied."""
-    presets = PRESETS.get(robot)
-    if presets is None:
-        raise UnknownNameError("robot with realism presets", robot, list(PRESETS))
+    """The preset ``name`` of ``robot`` with ``overrides`` (``{"effect.field": value}``) applied. A robot without
+    presets (e.g. example-robot-data's) has only ``ideal``: every effect off."""
+    presets = PRESETS.get(robot, {"ideal": RealismProfile(name="ideal", robot=robot)})
     if name not in presets:
         raise UnknownNameError("plant profile", name, list(presets))
     profile = presets[name]

@@ -25,7 +25,7 @@ from ..control.motions import Motion, PlannedMotion
 from ..control.reflexes import Reflexes
 from ..plant.foot_sensors import FootSensing
 from ..plant.ground import GroundParams
-from ..plant.realism import PRESETS, RealismProfile, realism_profile
+from ..plant.realism import RealismProfile, realism_profile
 from ..plant.terrain import TERRAINS, Terrain
 
 __all__ = ["CONTROL_DT_NS", "NO_VARIATION", "PLAN_CACHE_SIZE", "SEEDED_VARIATION", "SIM_DT_NS", "VARIATION_STREAM",
@@ -263,11 +263,8 @@ class Scenario:
 
     @property
     def realism(self) -> RealismProfile:
-        """The plant's realism profile (the robot's ``ideal`` preset when none is set; every effect off for a robot
-        without presets, e.g. example-robot-data's)."""
-        if self.plant is not None:
-            return self.plant
-        return realism_profile(self.robot, "ideal") if self.robot in PRESETS else RealismProfile(robot=self.robot)
+        """The plant's realism profile (the robot's ``ideal`` preset when none is set)."""
+        return self.plant if self.plant is not None else realism_profile(self.robot, "ideal")
 
     def with_plant(self, name: str, overrides: Mapping[str, Any] | None = None) -> Scenario:
         """This scenario on the robot's realism preset ``name`` (``ideal`` | ``realistic``) with overrides."""
