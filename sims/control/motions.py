@@ -19,13 +19,14 @@ from typing import Any, Protocol
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from pipeline import RobotModel, RobotSpec
 
 from .controller import Reference
 
 __all__ = ["FEET", "Motion", "PlannedMotion", "SquatMotion", "StepPattern", "StepSchedule", "base_reference",
-           "sample_index", "smoothstep", "stepping_base_xy", "stepping_plan", "stepping_schedule"]
+           "column_slice", "sample_index", "smoothstep", "stepping_base_xy", "stepping_plan", "stepping_schedule"]
 
 
 class Motion(Protocol):
@@ -215,6 +216,14 @@ def _leg_joint_ids(model: RobotModel, prefix: str) -> list[int]:
     return [i for i, j in enumerate(model.joint_names) if j.startswith(prefix)]
 
 
+def column_slice(cols: Sequence[int], offset: int) -> slice | list[int]:
+    """The columns ``offset + c`` of ``cols`` as a slice where they are contiguous (a view, no copy)."""
+    idx = [offset + c for c in cols]
+    if idx == list(range(idx[0], idx[-1] + 1)):
+        return slice(idx[0], idx[-1] + 1)
+    return idx
+
+
 def _solve_leg_ik(
     model: RobotModel,
     data: pin.Data,
@@ -223,26 +232,34 @@ def _solve_leg_ik(
     q_rest: np.ndarray,
     iters: int = 20,
 ) -> np.ndarray:
-    """Joints so that each (frame, world pose) target holds, base fixed; posture ``q_rest`` regularises."""
+    """Joints so that each (frame, world pose) target holds, base fixed; posture ``q_rest`` regularises.
+
+    Per leg and iteration: damped Gauss-Newton on the 6-D pose error ``e`` in the frame,
+    ``dq = J^T (J J^T + D)^-1 e``, plus the posture step ``N (q_rest - q) / 2`` in the task's null space,
+    ``N = I - J^T (J J^T + D)^-1 J`` (a 7-DOF leg has one redundant DOF); both from one LAPACK ``gesv`` with
+    ``[e, J]`` as right-hand sides (a plan solves this about 20 times per frame: numpy's ``solve`` wrapper
+    costs four times the factorization of a 6 x 6).
+    """
     q = q.copy()
     m = model.model
     local = pin.ReferenceFrame.LOCAL
-    # per leg: frame, target, its columns of v and of q, the identity of its size, its rest posture
-    legs = [(fid, target, [6 + c for c in cols], [7 + c for c in cols], np.eye(len(cols)), q_rest[cols])
-            for fid, target, cols in targets]
+    # per leg: frame, target, its columns of v and of q, the identity of its size, its rest posture, [e, J]
+    legs = [(fid, target, column_slice(cols, 6), column_slice(cols, 7), np.eye(len(cols)), q_rest[cols],
+             np.empty((6, 1 + len(cols)))) for fid, target, cols in targets]
     for _ in range(iters):
-        pin.framesForwardKinematics(m, data, q)
-        pin.computeJointJacobians(m, data, q)
+        pin.computeJointJacobians(m, data, q)  # (and the joints' placements)
+        pin.updateFramePlacements(m, data)
         worst = 0.0
-        for fid, target, v_cols, q_cols, eye, rest in legs:
+        for fid, target, v_cols, q_cols, eye, rest, rhs in legs:
             err = pin.log6(data.oMf[fid].actInv(target)).vector  # in the frame (LOCAL)
             worst = max(worst, float(np.abs(err).max()))
             J = pin.getFrameJacobian(m, data, fid, local)[:, v_cols]
-            JJt = J @ J.T + _LIFT_DAMPING
-            dq = J.T @ np.linalg.solve(JJt, err)
-            # posture in the null space of the 6-D task (7-DOF leg: one redundant DOF)
-            N = eye - J.T @ np.linalg.solve(JJt, J)
-            dq += N @ (0.5 * (rest - q[q_cols]))
+            rhs[:, 0], rhs[:, 1:] = err, J
+            *_, x, info = lapack.dgesv(J @ J.T + _LIFT_DAMPING, rhs)
+            if info != 0:  # (D > 0 keeps J J^T + D positive definite: only a non-finite J gets here)
+                raise ValueError(f"leg inverse kinematics: singular system at frame {fid} (LAPACK info {info})")
+            dq = J.T @ x[:, 0]
+            dq += (eye - J.T @ x[:, 1:]) @ (0.5 * (rest - q[q_cols]))
             q[q_cols] += dq
         if worst < 1e-12:
             break

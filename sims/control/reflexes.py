@@ -57,12 +57,14 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from pipeline import RobotModel, RobotSpec
 from pipeline.errors import InputError
 
 from .controller import Reference
 from .gaits import foot_reference, leg_columns
+from .motions import column_slice
 
 __all__ = ["ContactEstimator", "Reflexes", "TerrainReflexes"]
 
@@ -179,6 +181,8 @@ class TerrainReflexes:
         self.fids = [model.model.getFrameId(foot_reference(spec, f)) for f in self.feet]
         self.cols = [leg_columns(model, fid) for fid in self.fids]
         self.rows = [6 if len(c) >= 6 else 3 for c in self.cols]
+        # each leg's columns of v (a slice where contiguous: a view of the Jacobian instead of a copy)
+        self._v_cols = [column_slice(c, 6) for c in self.cols]
         self.stance_at = stance_at
         self.dt = control_dt_s
         self.estimator = ContactEstimator(len(self.feet), config)
@@ -208,8 +212,8 @@ class TerrainReflexes:
         q[7:] = qj
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
-        J = [pin.getFrameJacobian(m, d, fid, _LWA)[:r, [6 + c for c in cols]]
-             for fid, cols, r in zip(self.fids, self.cols, self.rows, strict=True)]
+        J = [pin.getFrameJacobian(m, d, fid, _LWA)[:r, cols]
+             for fid, cols, r in zip(self.fids, self._v_cols, self.rows, strict=True)]
         return J, [d.oMf[fid].copy() for fid in self.fids]
 
     def _drift(self, qj: np.ndarray, vj: np.ndarray) -> list[np.ndarray]:
@@ -435,5 +439,12 @@ def _tangential(x: np.ndarray, pulled: tuple[np.ndarray, float] | None) -> np.nd
 
 
 def _damped_solve(J: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
-    """``J^T (J J^T + lam I)^-1 b``: the damped least-squares solution of ``J x = b``."""
-    return J.T @ np.linalg.solve(J @ J.T + lam * np.eye(J.shape[0]), b)
+    """``J^T (J J^T + lam I)^-1 b``: the damped least-squares solution of ``J x = b`` (LAPACK ``gesv`` directly:
+    a crawl solves about 17 of these 3 x 3 systems per frame, where numpy's ``solve`` wrapper costs four times the
+    factorization)."""
+    A = J @ J.T
+    A.flat[:: A.shape[0] + 1] += lam
+    *_, x, info = lapack.dgesv(A, b)
+    if info != 0:  # (lam > 0 keeps J J^T + lam I positive definite: only a non-finite J gets here)
+        raise ValueError(f"leg inverse kinematics: singular damped system (LAPACK info {info})")
+    return J.T @ x
