@@ -1,9 +1,10 @@
 """The contact-force estimators under noise (not in the paper): ``fbid compare-estimators`` on the evaluation logs.
 
-The first seconds of the slow squat (steady double support) and of stepping (contact switches, pushes, slips)
-with PD+FF, replayed with seeded Gaussian noise on the joint velocities (and, at the last level, on positions and
-torques too): per estimator the per-foot RMS force error against the simulator's truth (median and range over
-seeds) and its time per frame. Written as ``estimators.{md,parquet,png}`` beside results.md.
+The first seconds of the headline slow-squat (steady double support) and stepping (contact switches, a push, slips)
+logs with PD+FF (realistic plant, seed 0: ``<scenario>_pdff.mcap``), replayed with seeded Gaussian noise on the
+joint velocities (and, at the last level, on positions and torques too): per estimator the per-foot RMS force error
+against the simulator's truth (median and range over seeds) and its time per frame. Written as
+``estimators.{md,parquet,png}`` beside results.md.
 """
 
 from __future__ import annotations
@@ -31,8 +32,9 @@ BOUND_N = 10.0  # the momentum estimate at sigma_v = 5e-3 rad/s on the squat (te
 
 
 def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
+    # the headline log of each (realistic, seed 0: the one the README's command names), not every seed and sweep point
     logs = [m.replays[run.stem]["summary"]["log"] for run in m.runs
-            if run.mass_scale == 1.0 and (run.scenario, run.controller) in LOGS]
+            if run.figure and (run.scenario, run.controller) in LOGS]
     if not logs:
         return None
     rows = compare_estimators(logs, DEFAULT_LEVELS, SEEDS, max_frames=int(SEGMENT_S * 500))
