@@ -9,6 +9,7 @@ from typing import Any
 
 from ..identify.calibrate import calibrate
 from ..identify.run import ACCELERATIONS, IdentifyConfig
+from ..identify.solve import IDENTIFIED_STD
 from .common import replay_config, replay_options
 
 __all__ = ["add_parser", "format_result", "run"]
@@ -41,6 +42,13 @@ def add_parser(sub: Any) -> None:
                    help="an fbid log's accelerations: the forward difference of its velocities (default; exact for a "
                         "noise-free simulation) or 'smooth', the zero-phase smoothing derivative at --force-cutoff-hz "
                         "with the velocities and torques smoothed alike (a log of noisy sensors)")
+    r.add_argument("--stiction-radps", type=float, default=0.0, metavar="V",
+                   help="joints slower than V rad/s are taken as in stiction: their torque (held by friction anywhere "
+                        "within its Coulomb bound) is removed from that frame's equations like a contact force "
+                        "(default 0: none)")
+    r.add_argument("--identified-std", type=float, default=IDENTIFIED_STD, metavar="S",
+                   help="a direction is identified when its estimate's deviation is below S (default "
+                        f"{IDENTIFIED_STD:g}: 1 %% of a body's mass distribution)")
 
 
 def format_result(s: dict[str, Any], out: Path) -> str:
@@ -55,7 +63,8 @@ def format_result(s: dict[str, Any], out: Path) -> str:
 
 def run(args: argparse.Namespace) -> int:
     config = IdentifyConfig(holdout=args.holdout, friction=not args.no_friction, replay=replay_config(args),
-                            acceleration=args.acceleration)
+                            acceleration=args.acceleration, stick_radps=args.stiction_radps,
+                            identified_std=args.identified_std)
     say = None if args.quiet else (lambda msg: print(f"fbid identify: {msg}", file=sys.stderr))
     _, s = calibrate(args.logs, config, args.out, report=args.report, summary_path=args.summary, progress=say)
     if not args.quiet:

@@ -129,9 +129,9 @@ class _Pass:
     """The state of one log's pass (see :func:`collect`)."""
 
     def __init__(self, ctx: ReplayContext, out: LogRows, first_test: int, friction: bool, alpha: float,
-                 smoother: SmoothingDifferentiator | None = None) -> None:
+                 smoother: SmoothingDifferentiator | None = None, stick_radps: float = 0.0) -> None:
         self.ctx, self.out, self.first_test, self.friction = ctx, out, first_test, friction
-        self.smoother = smoother
+        self.smoother, self.stick_radps = smoother, stick_radps
         self.alpha = 0.0 if smoother is not None else alpha  # a zero-phase smoothing is centred on its frame
         self.index = 0  # stream position of the batch's first frame
         self.intervals: list[tuple[int, int, str]] = []
@@ -206,6 +206,7 @@ class _Pass:
             raise InputError(f"{self.ctx.log.source}: the log has no joint efforts (torques): nothing to identify "
                              "inertial parameters from")
         qdd, batch = self.motion(window)
+        sets = self.contacts(batch)
         why = self.reasons(window, qdd)
         for reason in np.unique(why[why != ""]):
             out.frames[str(reason)] += int(np.sum(why == reason))
@@ -216,7 +217,6 @@ class _Pass:
             out.t_split_ns = int(batch.t_ns[np.argmax(pos >= self.first_test)])
         keep = why == ""
         block = np.where(pos >= self.first_test, -1, pos * JACKKNIFE_BLOCKS // max(self.first_test, 1))
-        sets = self.contacts(batch)
         for b in np.unique(block[keep]):
             idx = np.flatnonzero(keep & (block == b))
             for chunk in np.array_split(idx, -(-idx.size // CHUNK_FRAMES)):
@@ -229,7 +229,8 @@ class _Pass:
         q, v, a, tau = batch.q[idx], batch.v[idx], qdd[idx], batch.tau[idx]
         names = [per_frame[i] for i in idx]
         fd = ctx.model.batch_dynamics(q, v, names)
-        res = inverse_dynamics(fd.M, fd.h, fd.J_c, a, ctx.weights)
+        J = fd.J_c if self.stick_radps <= 0 else locked_joint_rows(fd.J_c, v[:, 6:], self.stick_radps)
+        res = inverse_dynamics(fd.M, fd.h, J, a, ctx.weights)
         test = block < 0
         assert res.decomposition is not None
         rows = projected_rows(ctx.model.model, res.decomposition, res.P if test else None, q, v, a, tau,
@@ -248,6 +249,23 @@ class _Pass:
         out.qd_sq += np.sum(v[:, 6:] ** 2, axis=0)
 
 
+def locked_joint_rows(J_c: np.ndarray, qd: np.ndarray, stick_radps: float) -> np.ndarray:
+    """``(F, m + n, nv)``: ``J_c (F, m, nv)`` with, for each joint slower than ``stick_radps`` (``qd (F, n)``), the
+    row ``e_{6 + j}^T`` (zero rows for the others, which the decomposition's rank-revealing step drops).
+
+    A joint in stiction holds with a friction torque anywhere in ``+-F_c``, which no regressor predicts (nor does the
+    smoothed Coulomb term ``F_c tanh(qd / v_s)`` below ``v_s``); like a contact force it is an unknown acting along
+    a known direction, ``S^T e_j``, so the constraint-free rows are taken orthogonal to it as well: eq 15's
+    decomposition of ``[J_C; e_j^T]`` removes it exactly as it removes the contact forces (the joint's torque and
+    its friction then enter no row of that frame)."""
+    F, _, nv = J_c.shape
+    n = qd.shape[1]
+    lock = np.zeros((F, n, nv))
+    j = np.arange(n)
+    lock[:, j, 6 + j] = (np.abs(qd) < stick_radps).astype(float)
+    return np.concatenate([J_c, lock], axis=1)
+
+
 def difference_time(source: FrameSource) -> float:
     """``alpha``: where in the control period the forward difference of an fbid log's velocities is the
     acceleration, as a fraction of the period (module docstring): ``(n - 1) / (2 n)`` for ``n`` simulation steps per
@@ -261,16 +279,17 @@ def difference_time(source: FrameSource) -> float:
 
 
 def collect(source: FrameSource, ctx: ReplayContext, n_frames: int, holdout: float, friction: bool,
-            batch_frames: int, smooth_hz: float | None = None) -> LogRows:
+            batch_frames: int, smooth_hz: float | None = None, stick_radps: float = 0.0) -> LogRows:
     """The rows of every kept frame of ``source`` (module docstring); ``n_frames``: the log's frame count (the time
     split falls at frame ``floor((1 - holdout) n_frames)``); ``smooth_hz``: an fbid log's accelerations from the
-    zero-phase smoothing derivative of this cut-off (:meth:`_Pass.motion`) instead of the forward difference."""
+    zero-phase smoothing derivative of this cut-off (:meth:`_Pass.motion`) instead of the forward difference;
+    ``stick_radps``: joints slower than this are taken as in stiction (:func:`locked_joint_rows`; 0: none)."""
     n = ctx.model.n_joints
     width = 10 * (ctx.model.model.njoints - 1) + (2 * n if friction else 0) + 1
     out = LogRows(ctx.log.source, width, n)
     first_test = int(np.floor((1.0 - holdout) * n_frames))
     smoother = None if smooth_hz is None else SmoothingDifferentiator(smooth_hz)
-    p = _Pass(ctx, out, first_test, friction, difference_time(source), smoother)
+    p = _Pass(ctx, out, first_test, friction, difference_time(source), smoother, stick_radps)
     p.intervals = _event_intervals(source)
     span = ContextSpan(frames=1, seconds=max(SWITCH_GUARD_S, 0.0 if smoother is None else smoother.half_width_s))
     for window in windows(source.batches(batch_frames), span, span):

@@ -23,7 +23,7 @@ import pinocchio as pin
 from .bodies import Body, pseudo_inertia
 from .collect import EVENT_GUARD_S, FALL_GUARD_S, LIMIT_MARGIN_RAD, SWITCH_GUARD_S
 from .run import IdentificationResult
-from .solve import IDENTIFIED_STD, PRIOR_STD
+from .solve import PRIOR_STD
 
 __all__ = ["IDENTIFIED_SHARE", "markdown", "summary"]
 
@@ -106,7 +106,7 @@ def summary(res: IdentificationResult) -> dict[str, Any]:
         "identifiability": {
             "identified": int(d.identified.sum()), "not_excited": int(sub.unexcited.shape[1]),
             "hidden_by_contact": int(sub.contact.shape[1]), "structural": int(sub.structural.shape[1]),
-            "condition": d.condition, "row_sigma_Nm": d.sigma, "identified_std": IDENTIFIED_STD,
+            "condition": d.condition, "row_sigma_Nm": d.sigma, "identified_std": res.config.identified_std,
             "prior_std": PRIOR_STD},
         "guards": {"contact_switch_s": SWITCH_GUARD_S, "push_stumble_s": EVENT_GUARD_S, "fall_s": FALL_GUARD_S,
                    "joint_limit_margin": LIMIT_MARGIN_RAD},

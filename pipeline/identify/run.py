@@ -11,6 +11,7 @@ model its controller used; a robot log: its URDF), or ``--urdf``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +31,7 @@ from .accumulate import RowFactor
 from .bodies import Body, body_list
 from .collect import LogRows, collect
 from .regressor import reference_rows
-from .solve import Directions, ParameterSpace, Solution, Subspaces, analyse, solve
+from .solve import IDENTIFIED_STD, PRIOR_STD, Directions, ParameterSpace, Solution, Subspaces, analyse, solve
 
 __all__ = ["ACCELERATIONS", "IdentificationResult", "IdentifyConfig", "Prior", "identify"]
 
@@ -56,12 +57,20 @@ class IdentifyConfig:
     friction: bool = True
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     acceleration: str = "forward"  # an fbid log's: "forward" difference, or "smooth" (replay.force_cutoff_hz)
+    stick_radps: float = 0.0  # joints slower than this are taken as in stiction (their torque unknown); 0: none
+    identified_std: float = IDENTIFIED_STD  # a direction whose estimate's deviation is below this is identified
 
     def __post_init__(self) -> None:
         if not (isinstance(self.holdout, int | float) and 0.0 <= self.holdout < 0.9):
             raise InputError(f"--holdout must be a fraction in [0, 0.9), got {self.holdout!r}")
         if self.acceleration not in ACCELERATIONS:
             raise InputError(f"--acceleration must be one of {', '.join(ACCELERATIONS)}, got {self.acceleration!r}")
+        stick = self.stick_radps
+        if not (isinstance(stick, int | float) and math.isfinite(stick) and stick >= 0):
+            raise InputError(f"--stiction-radps must be a number >= 0, got {self.stick_radps!r}")
+        if not (isinstance(self.identified_std, int | float) and 0.0 < self.identified_std < PRIOR_STD):
+            raise InputError(f"--identified-std must be in (0, {PRIOR_STD:g}) (the prior's deviation), got "
+                             f"{self.identified_std!r}")
 
 
 @dataclass(frozen=True)
@@ -201,7 +210,8 @@ def _identify(logs: Sequence[str | Path], config: IdentifyConfig,
             n = _frame_count(path, config, source)
             say(f"{path}: {n} frames")
             smooth_hz = config.replay.force_cutoff_hz if config.acceleration == "smooth" else None
-            rows.append(collect(source, ctx, n, config.holdout, config.friction, config.replay.batch_frames, smooth_hz))
+            rows.append(collect(source, ctx, n, config.holdout, config.friction, config.replay.batch_frames, smooth_hz,
+                                config.stick_radps))
     assert prior is not None
     used = sum(lr.frames["train"] for lr in rows)
     if used == 0:
@@ -215,13 +225,13 @@ def _identify(logs: Sequence[str | Path], config: IdentifyConfig,
     contact = reference_rows(prior.model, sets, config.friction, REFERENCE_STATES * need)
     say(f"{used} training frames, {space.n_z} parameters, {len(sets)} contact sets")
     blocks = [b for lr in rows for b in lr.train]
-    subspaces, directions = analyse(space, blocks, flight, contact)
+    subspaces, directions = analyse(space, blocks, flight, contact, config.identified_std)
     for _ in range(MAX_FRICTION_ROUNDS):  # friction the data ask to be negative: held at 0, the rest refit
         negative = space.negative_friction(directions.D[:, directions.identified] @ directions.w[directions.identified])
         if not negative.any():
             break
         space = space.with_fixed(negative)
-        subspaces, directions = analyse(space, blocks, flight, contact)
+        subspaces, directions = analyse(space, blocks, flight, contact, config.identified_std)
     solution = solve(space, directions)
     if not np.all(np.isfinite(solution.x)):
         raise ModelError("the identification did not converge to finite parameters")

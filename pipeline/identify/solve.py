@@ -222,11 +222,11 @@ def _estimate(R: np.ndarray, space: ParameterSpace, C: np.ndarray) -> tuple[np.n
     return y, float(r @ r)
 
 
-def analyse(space: ParameterSpace, blocks: Sequence[RowFactor], flight: np.ndarray, contact: np.ndarray
-            ) -> tuple[Subspaces, Directions]:
+def analyse(space: ParameterSpace, blocks: Sequence[RowFactor], flight: np.ndarray, contact: np.ndarray,
+            identified_std: float = IDENTIFIED_STD) -> tuple[Subspaces, Directions]:
     """Steps 1 and 2 of the module docstring: the four subspaces and the data's directions, from the training
     ``blocks`` (contiguous in time) and the reference rows of random states without contact (``flight``) and in the
-    log's contact sets (``contact``)."""
+    log's contact sets (``contact``); a direction is identified when its deviation is below ``identified_std``."""
     width = space.T.shape[0] + 1
     structural, hidden, C = _reference_subspaces(space, flight, contact)
     train = RowFactor.merged(blocks, width)
@@ -242,7 +242,7 @@ def analyse(space: ParameterSpace, blocks: Sequence[RowFactor], flight: np.ndarr
     std_white = np.where(tiny, np.inf, sigma / np.where(tiny, 1.0, s_full))
     std_jk = _jackknife(space, blocks, C, Vt, width)
     std = np.maximum(np.maximum(std_white, std_jk), STD_FLOOR)
-    identified = std < IDENTIFIED_STD
+    identified = std < identified_std
     D = C @ Vt.T
     sub = Subspaces(structural, hidden, D[:, ~identified], D[:, identified])
     return sub, Directions(D, s_full, w, std, std_jk, std_white, identified, sigma)

@@ -4,6 +4,8 @@ the stance each instant believes in.
 - :class:`SquatMotion`: the paper's squat/bow, combined sinusoids on hip, knee and ankle flexion of
   both legs (and the torso), with the knee centre drifting so the knee reaches full extension (its
   joint limit, 0 rad) at the end; a smooth envelope starts it from rest.
+- :class:`ExcitationMotion`: an identification's excitation trajectory, a sum of sinusoids per joint (each joint
+  its own amplitudes, frequencies and phases) on the nominal posture, feet kept down;
 - :class:`PlannedMotion`: a joint trajectory sampled at the control rate (from inverse kinematics
   of base and foot trajectories), with a stance schedule and a base x-y reference for eq 19-20.
 - :func:`stepping_plan`: the paper's stepping pattern (double, right, double, left, ...) with a
@@ -24,7 +26,8 @@ from pipeline import RobotModel, RobotSpec
 
 from .controller import Reference
 
-__all__ = ["FEET", "Motion", "PlannedMotion", "SquatMotion", "StepPattern", "StepSchedule", "base_reference",
+__all__ = ["FEET", "ExcitationMotion", "Motion", "PlannedMotion", "SquatMotion", "StepPattern", "StepSchedule",
+           "base_reference",
            "sample_index", "smoothstep", "stepping_base_xy", "stepping_plan", "stepping_schedule"]
 
 
@@ -132,6 +135,44 @@ class SquatMotion:
             q -= drop * r
             v -= drop * dr
             a -= drop * ddr
+        return Reference(q, v, a, self.stance)
+
+    def stance_at(self, t: float) -> tuple[str, ...]:
+        """``self(t).stance`` without building the reference."""
+        return self.stance
+
+
+@dataclass(frozen=True)
+class ExcitationMotion:
+    """``q_j(t) = q0_j + e(t) sum_k A_jk sin(2 pi f_k t + phi_jk)``: sinusoids ``terms`` (amplitude rad, frequency
+    Hz, phase rad) per joint (full names) on the nominal posture ``q0``, under the envelope ``e(t)`` (0 to 1 over
+    ``ramp_s``), in the stance ``stance`` throughout. Velocities and accelerations are the analytic derivatives."""
+
+    spec: RobotSpec
+    joint_names: tuple[str, ...]
+    terms: Mapping[str, Sequence[tuple[float, float, float]]]
+    ramp_s: float = 1.0
+    stance: tuple[str, ...] = ("l_foot", "r_foot")
+
+    def __post_init__(self) -> None:
+        rows = [(i, a, 2 * np.pi * f, p) for i, j in enumerate(self.joint_names) for a, f, p in self.terms.get(j, ())]
+        object.__setattr__(self, "_q0", np.array([self.spec.nominal_q.get(j, 0.0) for j in self.joint_names]))
+        object.__setattr__(self, "_rows", tuple(np.array(c) for c in zip(*rows, strict=True)) if rows else None)
+
+    def parameters(self) -> dict[str, object]:
+        return {"type": "excitation", "terms": {j: [list(t) for t in ts] for j, ts in self.terms.items()},
+                "ramp_s": self.ramp_s, "stance": list(self.stance)}
+
+    def __call__(self, t: float) -> Reference:
+        q0 = self._q0  # type: ignore[attr-defined]
+        q, v, a = q0.copy(), np.zeros_like(q0), np.zeros_like(q0)
+        if self._rows is not None:  # type: ignore[attr-defined]
+            idx, A, w, phi = self._rows  # type: ignore[attr-defined]
+            e, de, dde = smoothstep(t, 0.0, self.ramp_s)
+            s, c = A * np.sin(w * t + phi), A * w * np.cos(w * t + phi)
+            np.add.at(q, idx, e * s)
+            np.add.at(v, idx, de * s + e * c)
+            np.add.at(a, idx, dde * s + 2 * de * c - e * w**2 * s)
         return Reference(q, v, a, self.stance)
 
     def stance_at(self, t: float) -> tuple[str, ...]:

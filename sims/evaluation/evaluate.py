@@ -6,7 +6,9 @@
    ``<out>/replay/``) and read its experiment metrics with :func:`pipeline.replay.log_metrics`; the
    model-error logs are also replayed with the true model (``model_mass_scale=1``: how wrong the
    feedforward was), and the nominal slow-squat log with the wrong ones (how the eq-17 force estimate
-   degrades); the planned base x-y of every balance scenario's log is rebuilt.
+   degrades); the planned base x-y of every balance scenario's log is rebuilt; the closed-loop calibration
+   identifies the controller's model from the excitation log and re-runs the slow squat with it
+   (:mod:`~sims.evaluation.experiments.calibration`).
 3. **Write** ``<out>/results.json``, ``<out>/results.md`` and the PNG figures (:mod:`~sims.evaluation.report`,
    one section per :mod:`experiment <sims.evaluation.experiments>`).
 """
@@ -27,10 +29,12 @@ import numpy as np
 from ..scenarios import CONTROL_DT_NS, SCENARIOS, SIM_DT_NS, PlannedSource
 from .cache import Manifest
 from .experiments import FigureInputs, Measured
+from .experiments.calibration import CALIBRATION_CONTROLLER, CLOSED_LOOP_SCENARIO
 from .plan import (
     AIM_FACTOR,
     BUDGET_CPUS,
     BUDGET_WALL_S,
+    CALIBRATION_SCENARIO,
     FULL,
     MASS_SCALES,
     MODEL_ERROR_SCENARIO,
@@ -42,7 +46,7 @@ from .plan import (
     nominal_model_run,
     plan_runs,
 )
-from .pool import planned_job, pool, record_job, replay_job
+from .pool import calibration_job, planned_job, pool, record_job, replay_job
 from .report import SCHEMA, build_results, write_figures, write_results
 
 __all__ = ["evaluate"]
@@ -126,6 +130,17 @@ def _record(workers: ProcessPoolExecutor, runs: Sequence[Run], logs: Path, say: 
     return log_info, len(todo)
 
 
+def _calibration_run(runs: Sequence[Run]) -> tuple[Run, Run] | None:
+    """The closed-loop calibration's excitation run and its *before* run (realistic, seed 0, PD+FF), if both are
+    in the plan."""
+    def find(scenario: str) -> Run | None:
+        return next((r for r in runs if r.scenario == scenario and r.controller == CALIBRATION_CONTROLLER
+                     and r.profile == "realistic" and r.seed == 0 and r.mass_scale == 1.0 and r.push_N is None), None)
+
+    excitation, before = find(CALIBRATION_SCENARIO), find(CLOSED_LOOP_SCENARIO)
+    return None if excitation is None or before is None else (excitation, before)
+
+
 def _replay(workers: ProcessPoolExecutor, runs: Sequence[Run], logs: Path, rep_dir: Path,
             duration_scale: float) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray]]:
     """Replay every log with the feasibility checks (the study runs in full: jumps and table kept; the model-error
@@ -150,6 +165,13 @@ def _replay(workers: ProcessPoolExecutor, runs: Sequence[Run], logs: Path, rep_d
             extra[f"wrong_model:{s:g}"] = workers.submit(
                 replay_job, log(nominal.stem), str(rep_dir / f"{nominal.stem}_replaymass{s:g}.json"), None, s,
                 False, False)
+    calib = _calibration_run(runs)
+    if calib is not None:
+        excitation, before = calib
+        out = rep_dir.parent / "calibration"
+        extra["calibration"] = workers.submit(calibration_job, log(excitation.stem), log(before.stem),
+                                              str(out / f"{before.stem}_calibrated.mcap"), str(out),
+                                              before.duration_s)
     plans = {run.stem: workers.submit(planned_job, log(run.stem), str(rep_dir / f"{run.stem}.planned_base_xy.npy"))
              for run in runs if SCENARIOS[run.scenario].balance is not None and (run.study or run.push_N == 0)}
     replays = {stem: f.result() for stem, f in jobs.items()}

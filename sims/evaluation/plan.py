@@ -15,7 +15,8 @@ come from the 8-minute budget of ``make evaluate`` on 2 cores (measured costs in
 
 ``duration_scale`` (``--quick``: 0.2) shortens every run to ``scale x`` its scenario's duration, but never below
 what its claim needs to be measurable (:func:`run_duration_s`): the fast squat keeps its full 3 s (PD's fall
-comes at about 2.4 s), a quadruped its first step, and nothing is shorter than :data:`MIN_RUN_S`. A stepping
+comes at about 2.4 s), the calibration's excitation its 12 s (what it identifies), a quadruped its first step,
+and nothing is shorter than :data:`MIN_RUN_S`. A stepping
 sweep run lasts until :data:`PUSH_SURVIVAL_S` after its push (:func:`sweep_duration_s`).
 """
 
@@ -29,7 +30,8 @@ from pipeline.errors import InputError
 
 from ..scenarios import SCENARIOS, SEEDED_VARIATION, PushSchedule, Scenario
 
-__all__ = ["AIM_FACTOR", "BUDGET_CPUS", "BUDGET_WALL_S", "FULL", "MASS_SCALES", "MIN_RUN_S", "MODEL_ERROR_CONTROLLER",
+__all__ = ["AIM_FACTOR", "BUDGET_CPUS", "BUDGET_WALL_S", "CALIBRATION_SCENARIO", "FULL", "MASS_SCALES", "MIN_RUN_S",
+           "MODEL_ERROR_CONTROLLER",
            "MODEL_ERROR_SCENARIO", "PROFILES", "PUSH_DURATION_S", "PUSH_FIRST_S", "PUSH_ONSET_WINDOW_S",
            "PUSH_SURVIVAL_S", "QUICK", "QUICK_SCALE", "SEEDS_AIM", "STEPPING", "Matrix", "Run", "model_error_runs",
            "nominal_model_run", "plan_runs", "run_duration_s", "sweep_duration_s"]
@@ -44,6 +46,7 @@ QUICK_SCALE = 0.2
 BUDGET_WALL_S, BUDGET_CPUS = 480.0, 2  # make evaluate's budget: 8 minutes on 2 cores, fresh logs
 SEEDS_AIM = 10  # the issue's aim: seeds per cell (fewer where the budget forces it: results.md says how many)
 STEPPING = "biped_stepping"
+CALIBRATION_SCENARIO = "biped_excitation"  # the closed-loop calibration's excitation log (realistic, seed 0)
 # the stepping sweep's push: lateral, 150 ms, once per run; its onset drawn by the seed uniformly over one stepping
 # period from PUSH_FIRST_S (the pattern's first period after its 1 s ramp: the shift over the right foot, right
 # single support, the full shift over the left foot, left single support), so each magnitude meets every phase
@@ -78,13 +81,14 @@ FULL = Matrix(seeds={
     "biped_squat_slow": {"realistic": 3, "ideal": 1},
     "biped_squat_fast": {"realistic": 5, "ideal": 2},
     "biped_knee_sparing": {"realistic": 2, "ideal": 1},
+    CALIBRATION_SCENARIO: {"realistic": 1},
     STEPPING: {"realistic": 3, "ideal": 1},
     "quadruped_flat": {"realistic": 3, "ideal": 1},
     "quadruped_obstacles": {"realistic": 3, "ideal": 1},
     "quadruped_rockboard": {"realistic": 3, "ideal": 1},
 }, push_magnitudes_N=(0.0, 50.0, 150.0, 250.0), quadruped_s=10.0)
 
-QUICK = Matrix(seeds={name: {"realistic": 1, "ideal": 1} for name in FULL.seeds},
+QUICK = Matrix(seeds={name: {"realistic": 1, "ideal": int(name != CALIBRATION_SCENARIO)} for name in FULL.seeds},
                push_magnitudes_N=(0.0, 150.0, 250.0), quadruped_s=6.0)
 
 
@@ -154,7 +158,7 @@ def run_duration_s(sc: Scenario, duration_scale: float) -> float:
     """How long ``sc`` runs at ``duration_scale``: scaled, but long enough for its claim (module docstring)."""
     if not (math.isfinite(duration_scale) and 0 < duration_scale <= 1):
         raise InputError(f"duration_scale must be in (0, 1], got {duration_scale!r}")
-    if duration_scale == 1.0 or sc.name == "biped_squat_fast":
+    if duration_scale == 1.0 or sc.name in ("biped_squat_fast", CALIBRATION_SCENARIO):
         return sc.duration_s
     floor = MIN_RUN_S
     if sc.pushes is not None:

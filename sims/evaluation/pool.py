@@ -12,7 +12,7 @@ import numpy as np
 
 from .plan import Run
 
-__all__ = ["planned_job", "pool", "record_job", "replay_job"]
+__all__ = ["calibration_job", "planned_job", "pool", "record_job", "replay_job"]
 
 
 def pool(jobs: int) -> ProcessPoolExecutor:
@@ -81,3 +81,11 @@ def planned_job(log: str, dest: str) -> str | None:
         return None
     np.save(dest, planned)
     return dest
+
+
+def calibration_job(excitation_log: str, before_log: str, after_log: str, out_dir: str,
+                    duration_s: float) -> dict[str, Any]:
+    """The closed-loop calibration (:func:`~sims.evaluation.experiments.calibration.closed_loop`)."""
+    from .experiments.calibration import closed_loop
+
+    return closed_loop(excitation_log, before_log, after_log, out_dir, duration_s)

@@ -214,8 +214,12 @@ def prepare(
     ground_model: str = "penalty",
     mass_scale: float = 1.0,
     gain_scale: float = 1.0,
+    controller_inertias: dict[str, BodyInertia] | None = None,
 ) -> Setup:
-    """Build the plant, controller and motion of ``scenario`` and the header its log will carry."""
+    """Build the plant, controller and motion of ``scenario`` and the header its log will carry.
+    ``controller_inertias``: the controller's model's bodies (link name -> parameters, e.g. a calibrated URDF's)
+    instead of the realism profile's seeded model error; everything else (plant, sensors and their noise, the
+    seed's variation) is the scenario's."""
     scenario = scenario.for_controller(controller)
     spec = sims.robots.load(scenario.robot)
     duration = scenario.duration_s if duration_s is None else float(duration_s)
@@ -229,7 +233,7 @@ def prepare(
     q0 = initial_state(spec, motion(0.0), scenario.ground_sink_m,
                        None if drawn is None else np.array(drawn["joint_rad"]),
                        None if drawn is None else np.array(drawn["base_xy_m"]))
-    bodies = _model_error(profile, plant_model, scenario.seed)
+    bodies = _model_error(profile, plant_model, scenario.seed) if controller_inertias is None else controller_inertias
     config = controller_config(scenario, controller, spec, q0, mass_scale, gain_scale, bodies)
     ctrl = Controller(spec, config)
     ground = scenario.ground(plant_model.total_mass_kg, len(spec.contact_points), ground_model)

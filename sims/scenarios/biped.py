@@ -2,6 +2,10 @@
 
 - ``biped_squat_slow``: squat/bow at 0.4 Hz for 15 s, the knee drifting to full extension;
 - ``biped_squat_fast``: the same trajectories 5x faster (2 Hz, 3 s);
+- ``biped_excitation``: an excitation trajectory for model calibration (``fbid identify``): sinusoids of
+  0.27-0.6 Hz on every joint but the legs' yaw joints, in combinations that keep both soles flat and still (the
+  bow: ``ankle_flex = knee_flex - hip_flex``; pelvis pitch: ``hip_flex`` alone; leg lean: ``ankle_flex = -hip_flex``;
+  lateral sway: ``ankle_abd = -hip_abd``, the legs a parallelogram) and the torso's two joints; 12 s;
 - ``biped_knee_sparing``: a 2 Hz squat for 6 s; controllers ``pdff`` (W = I) and ``pdff_weighted``
   (weight 1e-5 on the left knee);
 - ``biped_stepping``: eq 19-20 balance for both controllers, a 3 s stepping pattern (double, right, double,
@@ -54,10 +58,18 @@ import numpy as np
 from pipeline import RobotModel, RobotSpec
 
 from ..control.gains import BalanceGains
-from ..control.motions import PlannedMotion, SquatMotion, StepPattern, stepping_base_xy, stepping_plan
+from ..control.motions import (
+    ExcitationMotion,
+    PlannedMotion,
+    SquatMotion,
+    StepPattern,
+    stepping_base_xy,
+    stepping_plan,
+)
 from .scenario import PlannedSource, PushSchedule, Scenario
 
-__all__ = ["BIPED_SCENARIOS", "KNEE_SPARING_SQUAT", "SLOW_HZ", "SQUAT_BOW", "Squat", "Stepping"]
+__all__ = ["BIPED_SCENARIOS", "EXCITATION", "KNEE_SPARING_SQUAT", "SLOW_HZ", "SQUAT_BOW", "Excitation", "Squat",
+           "Stepping"]
 
 
 @dataclass(frozen=True)
@@ -85,6 +97,26 @@ class Squat:
 
 
 @dataclass(frozen=True)
+class Excitation:
+    """An identification's excitation trajectory (:class:`~sims.control.motions.ExcitationMotion`): per joint
+    ``(amplitude rad, frequency Hz, phase rad)`` sinusoids, both feet down."""
+
+    terms: Mapping[str, tuple[tuple[float, float, float], ...]]
+    ramp_s: float = 1.0
+
+    def __call__(self, spec: RobotSpec, model: RobotModel, control_dt_s: float, duration_s: float,
+                 horizon_s: float) -> ExcitationMotion:
+        return ExcitationMotion(spec, model.joint_names, self.terms, self.ramp_s)
+
+    def parameters(self) -> dict[str, Any]:
+        return {"terms": {j: [list(t) for t in ts] for j, ts in self.terms.items()}, "ramp_s": self.ramp_s}
+
+    def base_xy(self, spec: RobotSpec, model: RobotModel, control_dt_s: float, duration_s: float,
+                horizon_s: float) -> np.ndarray | None:
+        return None  # the base is left to the contacts
+
+
+@dataclass(frozen=True)
 class Stepping(PlannedSource):
     """The stepping pattern of :func:`~sims.control.motions.stepping_plan` (double, right, double, left)."""
 
@@ -105,6 +137,17 @@ class Stepping(PlannedSource):
 
 
 SLOW_HZ = 0.4
+#: The excitation trajectory of ``biped_excitation`` (joint: (amplitude rad, frequency Hz, phase rad) terms): every
+#: joint but the two yaw joints of each leg moves, in combinations that keep both soles flat and still (module
+#: docstring), at five frequencies of 0.27-0.6 Hz (none a multiple of another over the run)
+EXCITATION: dict[str, tuple[tuple[float, float, float], ...]] = {
+    **{f"{s}_hip_flex": ((0.15, 0.4, 0.0), (0.06, 0.6, 0.5), (-0.03, 0.45, 1.0)) for s in "lr"},
+    **{f"{s}_knee_flex": ((0.25, 0.4, 0.0),) for s in "lr"},
+    **{f"{s}_ankle_flex": ((0.1, 0.4, 0.0), (0.03, 0.45, 1.0)) for s in "lr"},
+    "l_hip_abd": ((0.04, 0.27, 0.0),), "r_hip_abd": ((-0.04, 0.27, 0.0),),
+    "l_ankle_abd": ((-0.04, 0.27, 0.0),), "r_ankle_abd": ((0.04, 0.27, 0.0),),
+    "torso_flex": ((0.1, 0.5, 2.0),), "torso_abd": ((0.08, 0.33, 0.7),),
+}
 SQUAT_BOW = {"hip_flex": 0.15, "knee_flex": 0.25, "ankle_flex": 0.1, "torso_flex": 0.05}
 KNEE_SPARING_SQUAT = {"hip_flex": 0.1, "knee_flex": 0.2, "ankle_flex": 0.1}
 
@@ -124,6 +167,10 @@ BIPED_SCENARIOS: dict[str, Scenario] = {
                "squat/bow at 0.4 Hz (hip, knee, ankle, torso flexion), knee drifting to full extension",
                15.0, Squat(SLOW_HZ, SQUAT_BOW)),
         _biped("biped_squat_fast", "the slow squat/bow 5x faster: 2 Hz", 3.0, Squat(5 * SLOW_HZ, SQUAT_BOW)),
+        _biped("biped_excitation",
+               "an identification's excitation trajectory (fbid identify): bow, pelvis pitch, leg lean, lateral sway "
+               "and torso flexion/abduction at 0.27-0.6 Hz, both feet down", 12.0, Excitation(EXCITATION, ramp_s=2.0),
+               controllers=("pdff",)),
         _biped("biped_knee_sparing", "2 Hz squat, W = I vs weight 1e-5 on the left knee (eq 16)", 6.0,
                Squat(2.0, KNEE_SPARING_SQUAT, knee_extension=False), controllers=("pdff", "pdff_weighted"),
                weights={"l_knee_flex": 1e-5}),
