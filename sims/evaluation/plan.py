@@ -15,9 +15,9 @@ come from the 8-minute budget of ``make evaluate`` on 2 cores (measured costs in
 
 ``duration_scale`` (``--quick``: 0.2) shortens every run to ``scale x`` its scenario's duration, but never below
 what its claim needs to be measurable (:func:`run_duration_s`): the fast squat keeps its full 3 s (PD's fall
-comes at about 2.4 s), the calibration's excitation its 12 s (what it identifies), a quadruped its first step,
-and nothing is shorter than :data:`MIN_RUN_S`. A stepping
-sweep run lasts until :data:`PUSH_SURVIVAL_S` after its push (:func:`sweep_duration_s`).
+comes at about 2.4 s), a quadruped its first step, and nothing is shorter than :data:`MIN_RUN_S` (the calibration's
+excitation, shortened, identifies little: its closed loop is measured at full length). A stepping sweep run lasts
+until :data:`PUSH_SURVIVAL_S` after its push (:func:`sweep_duration_s`).
 """
 
 from __future__ import annotations
@@ -158,7 +158,7 @@ def run_duration_s(sc: Scenario, duration_scale: float) -> float:
     """How long ``sc`` runs at ``duration_scale``: scaled, but long enough for its claim (module docstring)."""
     if not (math.isfinite(duration_scale) and 0 < duration_scale <= 1):
         raise InputError(f"duration_scale must be in (0, 1], got {duration_scale!r}")
-    if duration_scale == 1.0 or sc.name in ("biped_squat_fast", CALIBRATION_SCENARIO):
+    if duration_scale == 1.0 or sc.name == "biped_squat_fast":
         return sc.duration_s
     floor = MIN_RUN_S
     if sc.pushes is not None:

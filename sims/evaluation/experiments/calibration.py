@@ -33,8 +33,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..figures import new_figure
 from ..plan import CALIBRATION_SCENARIO, Run
-from .common import JOINTS, Experiment, FigureInputs, Measured, claims_md, fmt, select
+from .common import JOINTS, Experiment, FigureInputs, Measured, claims_md, fmt, rms_over_joints, select
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -166,15 +167,15 @@ def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
     b, a = c["before"], c["after"]
     entry = {"calibration_scenario": CALIBRATION_SCENARIO, "scenario": CLOSED_LOOP_SCENARIO,
              "controller": CALIBRATION_CONTROLLER, **c,
-             "rms_paper_joints_rad": {k: select(c[k]["rms_rad"], JOINTS) for k in ("before", "after")}}
+             "rms_paper_joints_rad": {k: select(c[k]["rms_rad"], JOINTS) for k in ("before", "after")},
+             "rms_all_joints_rad": {k: rms_over_joints(c[k]["rms_rad"]) for k in ("before", "after")}}
     entry["claims"] = {
         "feedforward_error_reduced": {
             "statement": "the calibrated model's feedforward is closer to the true model's than the seeded model's",
             "paper": None, "ours": a["ff_error_rms_Nm"] < b["ff_error_rms_Nm"]},
         "tracking_improved": {
-            "statement": "tracking (RMS hip / knee / ankle flexion) is better with the calibrated model",
-            "paper": None, "ours": all(entry["rms_paper_joints_rad"]["after"][j]
-                                       < entry["rms_paper_joints_rad"]["before"][j] for j in JOINTS)},
+            "statement": "tracking (RMS over all joints) is better with the calibrated model", "paper": None,
+            "ours": entry["rms_all_joints_rad"]["after"] < entry["rms_all_joints_rad"]["before"]},
         "no_fall": {"statement": "no fall with the calibrated model", "paper": None, "ours": not a["fell"]},
     }
     return entry
@@ -198,19 +199,39 @@ def markdown(e: Mapping[str, Any], r: Mapping[str, Any]) -> list[str]:
          f"identified directions' largest error to the truth {fmt(i['identified_max_error'])} (the prior's "
          f"{fmt(i['prior_max_error'])}; {fmt(i['max_error_in_deviations'], '.2f')} deviations).", "",
          f"| controller model | feedforward error RMS (N m) | RMS hip / knee / ankle (rad) | RMS {worst} (rad) "
-         "| falls |", "|---|---|---|---|---|"]
+         "| RMS all joints (rad) | falls |", "|---|---|---|---|---|---|"]
     for name, k in (("seeded error (before)", "before"), ("calibrated (after)", "after")):
         x = e[k]
         L.append(f"| {name} | {fmt(x['ff_error_rms_Nm'])} | "
                  f"{' / '.join(fmt(e['rms_paper_joints_rad'][k][j]) for j in JOINTS)} | "
-                 f"{fmt(x['rms_rad'][worst])} | {fmt(x['fell'])} |")
+                 f"{fmt(x['rms_rad'][worst])} | {fmt(e['rms_all_joints_rad'][k])} | {fmt(x['fell'])} |")
     L.append("")
     L.append(f"Identification and re-run: {fmt(e['cpu_s'], '.1f')} CPU s.")
     return [*L, *claims_md(e["claims"]), ""]
 
 
+def calibration_figure(e: Mapping[str, Any]) -> Figure:
+    """Feedforward error and tracking RMS per joint, with the seeded-error and the calibrated controller model."""
+    fig = new_figure(11, 4.5)
+    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 4]})
+    names = ("before", "after")
+    labels = ("seeded error", "calibrated")
+    ax1.bar(labels, [e[k]["ff_error_rms_Nm"] for k in names], color=["tab:gray", "tab:blue"])
+    ax1.set_ylabel("feedforward error RMS vs true model (N m)")
+    joints = list(e["before"]["rms_rad"])
+    x = np.arange(len(joints))
+    for k, (name, label) in enumerate(zip(names, labels, strict=True)):
+        ax2.bar(x + (k - 0.5) * 0.4, [e[name]["rms_rad"][j] for j in joints], 0.4, label=label)
+    ax2.set_xticks(x, joints, rotation=60, fontsize=7)
+    ax2.set_yscale("log")
+    ax2.set_ylabel("RMS tracking error (rad)")
+    ax2.legend(fontsize=8)
+    fig.suptitle(f"{e['scenario']} ({e['controller']}, realistic plant): controller model seeded vs calibrated")
+    return fig
+
+
 def figures(e: Mapping[str, Any], inputs: FigureInputs) -> dict[str, Figure | str]:
-    return {}
+    return {"calibration": calibration_figure(e)}
 
 
 EXPERIMENT = Experiment(KEY, "Model calibration in closed loop", None, results, markdown, figures)

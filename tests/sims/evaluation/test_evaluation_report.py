@@ -39,6 +39,7 @@ TEST_MATRIX = Matrix(seeds={"biped_squat_slow": {"realistic": 1, "ideal": 1},
                             "biped_squat_fast": {"realistic": 1, "ideal": 1},
                             "biped_knee_sparing": {"realistic": 1, "ideal": 1},
                             "biped_stepping": {"realistic": 1},
+                            "biped_excitation": {"realistic": 1},
                             "quadruped_flat": {"realistic": 1, "ideal": 1}},
                      push_magnitudes_N=(0.0, 100.0), push_directions=(-1,), quadruped_s=2.0, figure_push=(100.0, -1))
 # numbers results.md may show that are labels, not measurements: equation, figure and section numbers, the paper
@@ -117,7 +118,7 @@ def test_logs_replays_studies_and_report_have_the_documented_keys(evaluation):
     assert set(me["rms_rad"]) == {f"{s:g}" for s in me["mass_scales"]}
     assert me["ff_error_rms_Nm"]["1"] < 1e-9 and all(me["ff_error_rms_Nm"][f"{s:g}"] > 1e-3 for s in MASS_SCALES)
     for exp in ("biped_squat_slow", "biped_squat_fast", "biped_knee_sparing", "biped_stepping", "quadruped",
-                "contact_forces", "continuity", "model_error", "feasibility", "estimators"):
+                "contact_forces", "continuity", "model_error", "feasibility", "estimators", "calibration"):
         for name, claim in disk[exp]["claims"].items():
             assert set(claim) >= {"statement", "paper", "ours"} and isinstance(claim["ours"], bool), (exp, name)
     for name in disk["figures"].values():
