@@ -148,11 +148,18 @@ def _replay(workers: ProcessPoolExecutor, runs: Sequence[Run], logs: Path, rep_d
     def log(stem: str) -> str:
         return str(logs / f"{stem}.mcap")
 
+    extra: dict[str, Future] = {}
+    calib = _calibration_run(runs)
+    if calib is not None:  # the longest job (identify, then a recording): first, so that the replays overlap it
+        excitation, before = calib
+        out = rep_dir.parent / "calibration"
+        extra["calibration"] = workers.submit(calibration_job, log(excitation.stem), log(before.stem),
+                                              str(out / f"{before.stem}_calibrated.mcap"), str(out),
+                                              before.duration_s)
     jobs: dict[str, Future] = {
         run.stem: workers.submit(replay_job, log(run.stem), str(rep_dir / f"{run.stem}.json"),
                                  str(rep_dir / f"{run.stem}.parquet") if run.study else None, None, run.study)
         for run in sorted(runs, key=lambda r: -r.duration_s)}
-    extra: dict[str, Future] = {}
     if any(r.scenario == MODEL_ERROR_SCENARIO and r.mass_scale != 1.0 for r in runs):
         nominal = nominal_model_run(duration_scale)
         for s in MASS_SCALES:
@@ -165,13 +172,6 @@ def _replay(workers: ProcessPoolExecutor, runs: Sequence[Run], logs: Path, rep_d
             extra[f"wrong_model:{s:g}"] = workers.submit(
                 replay_job, log(nominal.stem), str(rep_dir / f"{nominal.stem}_replaymass{s:g}.json"), None, s,
                 False, False)
-    calib = _calibration_run(runs)
-    if calib is not None:
-        excitation, before = calib
-        out = rep_dir.parent / "calibration"
-        extra["calibration"] = workers.submit(calibration_job, log(excitation.stem), log(before.stem),
-                                              str(out / f"{before.stem}_calibrated.mcap"), str(out),
-                                              before.duration_s)
     plans = {run.stem: workers.submit(planned_job, log(run.stem), str(rep_dir / f"{run.stem}.planned_base_xy.npy"))
              for run in runs if SCENARIOS[run.scenario].balance is not None and (run.study or run.push_N == 0)}
     replays = {stem: f.result() for stem, f in jobs.items()}
