@@ -43,7 +43,7 @@ class Measured:
 
     runs: Sequence[Run]
     replays: Mapping[str, Any]  # stem -> {"summary", "metrics": pipeline.replay.log_metrics, "checks": log_checks}
-    extra: Mapping[str, Any]  # "true_model:<scale>" / "wrong_model:<scale>" -> the model-error replays
+    extra: Mapping[str, Any]  # "true_model:<scale>" / "wrong_model:<scale>": the model-error replays; "calibration"
     log_info: Mapping[str, Any]  # log stem -> manifest entry (speed, reused)
     replay_dir: Path  # <out>/replay: <stem>.json, <stem>.parquet
     duration_scale: float

@@ -56,7 +56,7 @@ def _claims(me: Mapping[str, Any], pd_rms: Mapping[str, float] | None) -> dict[s
 def results(m: Measured, res: Mapping[str, Any]) -> dict[str, Any] | None:
     import pandas as pd
 
-    if not m.extra:
+    if not any(k.startswith("wrong_model:") for k in m.extra):  # (m.extra also holds the calibration's)
         return None
     scales = sorted([*MASS_SCALES, 1.0])
     d = nominal_model_run(m.duration_scale).duration_s
