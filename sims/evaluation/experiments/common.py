@@ -43,7 +43,7 @@ class Measured:
 
     runs: Sequence[Run]
     replays: Mapping[str, Any]  # stem -> {"summary", "metrics": pipeline.replay.log_metrics, "checks": log_checks}
-    extra: Mapping[str, Any]  # "true_model:<scale>" / "wrong_model:<scale>": the model-error replays; "calibration"
+    extra: Mapping[str, Any]  # "true_model:<s>" / "wrong_model:<s>": model-error replays; "calibration": its job
     log_info: Mapping[str, Any]  # log stem -> manifest entry (speed, reused)
     replay_dir: Path  # <out>/replay: <stem>.json, <stem>.parquet
     duration_scale: float
