@@ -122,12 +122,12 @@ def _log_entry(log: Path) -> dict[str, Any]:
     return {"ff_error_rms_Nm": feedforward_error_Nm(log), "rms_rad": m["rms_tracking_rad"], "fell": m["fell"]}
 
 
-def closed_loop(excitation_log: str, before_log: str, after_log: str, out_dir: str, duration_s: float | None = None
-                ) -> dict[str, Any]:
+def closed_loop(excitation_log: str, before_log: str, after_log: str, out_dir: str, duration_s: float | None = None,
+                seed: int = 0) -> dict[str, Any]:
     """Steps 2-4 of the module docstring (a pool job: plain values in and out). Writes ``out_dir``'s
     ``biped_calibrated.urdf``, ``.md`` (the identification's report) and ``.json`` (its summary) and records the
     re-run to ``after_log``; ``duration_s``: the re-run's length (default the scenario's; the before log's must be
-    the same)."""
+    the same); ``seed``: the re-run's (the before log's, and the excitation log's for the same model error)."""
     from pipeline import RobotModel, body_inertias, open_log
     from pipeline.identify.calibrate import calibrate
 
@@ -145,7 +145,7 @@ def closed_loop(excitation_log: str, before_log: str, after_log: str, out_dir: s
     truth = truth_errors(res, spec.urdf_xml, plant["coulomb_friction_Nm"], plant["viscous_friction_Nms_per_rad"])
     bodies = body_inertias(RobotModel.from_urdf(urdf.read_text(encoding="utf-8"), spec.all_contacts).model)
     d = SCENARIOS[CLOSED_LOOP_SCENARIO].duration_s if duration_s is None else duration_s
-    run = Run(CLOSED_LOOP_SCENARIO, CALIBRATION_CONTROLLER, d, profile="realistic", seed=0)
+    run = Run(CLOSED_LOOP_SCENARIO, CALIBRATION_CONTROLLER, d, profile="realistic", seed=seed)
     setup = prepare(run.scenario_value(), CALIBRATION_CONTROLLER, duration_s=d, controller_inertias=bodies)
     record(setup, after_log, overwrite=True)
     ident = s["identifiability"]
