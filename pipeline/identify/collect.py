@@ -28,6 +28,11 @@ the equations do not have; :data:`EVENT_GUARD_S` around it) or a stumble (a swin
 the pass (an fbid log's) are used; contact switches and limits are found in each batch and its context (the frames
 within the guard before and after it, :func:`~pipeline.replay.window.windows`).
 
+Joints in stiction (``stick_radps`` > 0): a joint slower than that in a frame is taken as held by static friction, a
+torque anywhere within its Coulomb bound that no regressor predicts; it is removed from the frame's equations as a
+contact force is (:func:`locked_joint_rows`). Measured on the biped's realistic squat: the joints a squat never moves
+(abduction, yaw) biased identified directions by 5-15 of their deviations without it.
+
 Contacts are conservative: a log with ground truth (a simulation) also counts a foot as in contact whenever one of
 its truth points presses (above the replay's ``truth_contact_threshold_N``), even if the controller believed it in
 swing. An extra contact only removes equations; a missing one (a swing foot scuffing the ground: measured on

@@ -109,7 +109,7 @@ def summary(res: IdentificationResult) -> dict[str, Any]:
             "condition": d.condition, "row_sigma_Nm": d.sigma, "identified_std": res.config.identified_std,
             "prior_std": PRIOR_STD},
         "guards": {"contact_switch_s": SWITCH_GUARD_S, "push_stumble_s": EVENT_GUARD_S, "fall_s": FALL_GUARD_S,
-                   "joint_limit_margin": LIMIT_MARGIN_RAD},
+                   "joint_limit_margin": LIMIT_MARGIN_RAD, "stiction_radps": res.config.stick_radps},
         "residual_Nm": resid,
         "held_out_reduction": (test["prior"] / test["identified"]) if test["rows"] and test["identified"] > 0
         else None,
@@ -142,7 +142,9 @@ def _data_md(s: Mapping[str, Any]) -> list[str]:
     g = s["guards"]
     return [*L, "", f"Left out: frames within {g['contact_switch_s']} s of a contact switch or of a joint within "
             f"{g['joint_limit_margin']} of a limit, within {g['push_stumble_s']} s of a push or a stumble, from "
-            f"{g['fall_s']} s before a fall.", ""]
+            f"{g['fall_s']} s before a fall."
+            + (f" Joints slower than {g['stiction_radps']} rad/s were taken as held by stiction: their torque is "
+               "left out of that frame's equations, like a contact force." if g["stiction_radps"] else ""), ""]
 
 
 def _residual_md(s: Mapping[str, Any]) -> list[str]:
