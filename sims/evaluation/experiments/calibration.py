@@ -21,7 +21,8 @@ smoothing at 3 Hz (the base-state estimator's velocity error, differentiated, le
 held-out residual at 20 Hz; 3 Hz passes the 0.27-0.6 Hz excitation: 0.011 N m on the ideal plant); joints slower than
 0.03 rad/s taken as in stiction (:func:`pipeline.identify.collect.locked_joint_rows`: the stuck joints' unknown
 friction biased identified directions by 5-15 deviations); and a direction identified when its deviation is below
-0.05 (on three seeds of this log every direction below it was within 2.2 deviations of the truth).
+0.05 (on three seeds of this log every direction below it had its estimate within 2.2 deviations, at most 0.06, of
+the truth).
 """
 
 from __future__ import annotations
