@@ -32,13 +32,15 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# 2 pytest-xdist workers: a module's tests stay in one worker (its module fixtures are made once)
+# 2 pytest-xdist workers: a module's tests stay in one worker (its module fixtures are made once), the files in
+# collection order (tests/conftest.py collects the longest first; xdist would otherwise sort them by test count)
 TEST_WORKERS ?= 2
+XDIST := -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	$(PY) -m pytest -q $(XDIST)
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
+	$(PY) -m pytest -q $(XDIST) -m "not slow"
 
 FUZZ_EXAMPLES ?= 2000
 fuzz: $(STAMP)

@@ -55,3 +55,30 @@ def biped(biped_spec: RobotSpec) -> RobotModel:
 @pytest.fixture(scope="session")
 def quadruped(quadruped_spec: RobotSpec) -> RobotModel:
     return quadruped_spec.model()
+
+
+#: The longest test files (measured with ``pytest --durations``), collected first. ``make test`` runs
+#: ``--dist loadfile``: each file goes whole to the next free worker in collection order, so the longest first lets
+#: the two workers finish together (the evaluation file alone is about a third of the suite's time; collected last,
+#: as the alphabet has it, it starts when the other worker is nearly done). Only the order changes.
+LONGEST_FIRST = (
+    "tests/sims/evaluation/test_evaluation_report.py",
+    "tests/sims/scenarios/test_scenarios_biped.py",
+    "tests/sims/scenarios/test_scenarios_quadruped.py",
+    "tests/sims/evaluation/test_calibration.py",
+    "tests/pipeline/batch/test_batch.py",
+    "tests/pipeline/test_robot_logs.py",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    rank = {path: k for k, path in enumerate(LONGEST_FIRST)}
+    root = config.rootpath
+
+    def order(item: pytest.Item) -> int:
+        try:
+            return rank.get(item.path.relative_to(root).as_posix(), len(rank))
+        except ValueError:  # (a test outside the repository)
+            return len(rank)
+
+    items.sort(key=order)  # stable: each file keeps its own order

@@ -29,7 +29,7 @@ import warnings
 import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, cast
 
 import zstandard
 from mcap.data_stream import ReadDataStream
@@ -172,7 +172,8 @@ class McapFile:
         """
         pos, last_t = len(MCAP_MAGIC), None  # last_t: end time of the last complete chunk
         f.seek(pos)
-        stream = _stream_reader(f, self.size_bytes)
+        view = _RecordBounded(f)
+        stream = _stream_reader(view, self.size_bytes)
         while True:
             at = f.tell()
             head = os.pread(f.fileno(), 9, at)
@@ -187,6 +188,7 @@ class McapFile:
             if op not in _USED_RECORDS:
                 f.seek(end)
                 continue
+            view.end = end
             try:
                 record = next(stream)
                 if f.tell() != end:
@@ -199,7 +201,7 @@ class McapFile:
                 times = struct.unpack("<QQ", os.pread(f.fileno(), 16, at + 9)) if length >= 16 else None
                 self._corrupt_chunk(at, f"unreadable chunk record: {err}", times)
                 f.seek(end)
-                stream = _stream_reader(f, self.size_bytes)  # its generator ended at the error: resume after it
+                stream = _stream_reader(view, self.size_bytes)  # its generator ended at the error: resume after it
                 continue
             if isinstance(record, Chunk):
                 last_t = record.message_end_time
@@ -363,13 +365,30 @@ def _footer_problem(is_footer: bool, tail: bytes, start: int, size: int, footer_
     return None
 
 
-def _stream_reader(f: IO[bytes], limit: int) -> Iterator[Any]:
+class _RecordBounded:
+    """A view of a file whose reads stop at ``end``, the end of the record being parsed: a length field inside a
+    record that its damage made huge (a chunk's data length, checked by no record-size limit) then reads short and
+    fails to parse, instead of the library asking for that many bytes at once (the fuzzer's 83 GB: MemoryError)."""
+
+    def __init__(self, f: IO[bytes]) -> None:
+        self._f = f
+        self.end = 0
+
+    def read(self, n: int | None = -1) -> bytes:
+        left = max(self.end - self._f.tell(), 0)
+        return self._f.read(left if n is None or n < 0 else min(n, left))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
+
+
+def _stream_reader(f: _RecordBounded, limit: int) -> Iterator[Any]:
     """The library's record parser from ``f``'s position (records read one by one: its position stays ours).
 
     ``validate_crcs`` is off: with ``emit_chunks`` the library checks no chunk CRC (ours is in ``_decompress``),
     only the data-section CRC of DataEnd, which the writer leaves 0 and a scan from the middle cannot compute.
     """
-    return iter(StreamReader(f, skip_magic=True, emit_chunks=True, validate_crcs=False,
+    return iter(StreamReader(cast(IO[bytes], f), skip_magic=True, emit_chunks=True, validate_crcs=False,
                              record_size_limit=limit).records)
 
 

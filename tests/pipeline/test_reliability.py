@@ -307,8 +307,8 @@ def test_corrupt_chunk_is_skipped_naming_the_time_range(
 
 
 @pytest.mark.filterwarnings("ignore::pipeline.errors.LogDamageWarning")  # damage is the premise; the error is tested
-@pytest.mark.parametrize("where", ["chunk uncompressed size", "zstd frame size", "record length (finalized)",
-                                   "record length (truncated)"])
+@pytest.mark.parametrize("where", ["chunk uncompressed size", "zstd frame size", "chunk records length",
+                                   "record length (finalized)", "record length (truncated)"])
 def test_huge_declared_size_is_refused_before_allocating(
     tmp_path: Path, small_log: Path, layout: dict[str, Any], where: str
 ) -> None:
@@ -333,6 +333,16 @@ def test_huge_declared_size_is_refused_before_allocating(
         assert fcs_len
         data[fcs_at : fcs_at + fcs_len] = b"\xff" * fcs_len
         expect = (LogDamageWarning, "its zstd frame declares ")
+    elif where == "chunk records length":
+        # the u64 length of the chunk's records, after its compression string: inside a record of the right
+        # length, so no record-size limit sees it (found by the fuzzer: the library asked for 83 GB at once)
+        body = ci.chunk_start_offset + 9 + 8 + 8 + 8 + 4
+        (clen,) = struct.unpack_from("<I", data, body)
+        struct.pack_into("<Q", data, body + 4 + clen, 2**62)
+        # without the summary the chunks are found by the linear scan; the records are still all there (the field
+        # is the record's last): read up to the record's end, they decompress and pass their CRC
+        data = data[: layout["summary_start"]]
+        expect = (LogDamageWarning, "no summary section")
     else:
         # the URDF attachment record (before the first chunk) claims 2**62 bytes
         at = data.index(b"\x0a\x00\x00\x00robot.urdf") - 9 - 16
@@ -356,13 +366,15 @@ def test_huge_declared_size_is_refused_before_allocating(
             with pytest.warns(LogDamageWarning, match=re_escape(match)):
                 try:
                     with open_log(path) as r:
-                        r.read_control()
+                        frames = r.read_control().n_frames
                 except FbidError:
                     pass  # the truncated file lost its metadata: our error, after the warning
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
     assert peak < 64 * 2**20
+    if where == "chunk records length":
+        assert frames == layout["frames"]
 
 
 def test_unknown_schema_version(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
