@@ -4,6 +4,7 @@ PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+UV_VERSION := 0.13.15
 LOGS   := logs
 OUT    := out
 
@@ -26,8 +27,10 @@ help:
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[dev,ray]"
+	@# uv (pinned) installs the same pinned versions as pip in ~12 s instead of ~70-100 s (the README's Commands);
+	@# pip is the fallback wherever uv cannot be installed or fails
+	$(PY) -m pip install --quiet uv==$(UV_VERSION) && $(VENV)/bin/uv pip install --quiet --python $(PY) -e ".[dev,ray]" \
+		|| { $(PY) -m pip install --quiet --upgrade pip && $(PY) -m pip install --quiet -e ".[dev,ray]"; }
 	touch $(STAMP)
 
 venv: $(STAMP)
