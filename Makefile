@@ -27,9 +27,11 @@ help:
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	@# uv (pinned) installs the same pinned versions as pip in ~12 s instead of ~70-100 s (the README's Commands);
+	@# uv (pinned) installs the same pinned versions as pip in ~25 s instead of ~70-100 s (the README's Commands),
+	@# compiling the bytecode as pip does (else every test worker and subprocess compiles it at its first import);
 	@# pip is the fallback wherever uv cannot be installed or fails
-	$(PY) -m pip install --quiet uv==$(UV_VERSION) && $(VENV)/bin/uv pip install --quiet --python $(PY) -e ".[dev,ray]" \
+	$(PY) -m pip install --quiet uv==$(UV_VERSION) && \
+		$(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -e ".[dev,ray]" \
 		|| { $(PY) -m pip install --quiet --upgrade pip && $(PY) -m pip install --quiet -e ".[dev,ray]"; }
 	touch $(STAMP)
 
