@@ -62,6 +62,7 @@ class Gains:
         kp_cap: float = 0.25,
         kd_cap: float = 0.5,
         actuator_lag_s: float = 0.0,
+        lag_capped_stance: bool = False,
     ) -> Gains:
         """Per-joint gains from the robot's inertia: ``kp = omega^2 I_load``, ``kd = 2 zeta omega I_load``.
 
@@ -83,6 +84,9 @@ class Gains:
         ``I_load`` tens to hundreds of times ``I_free`` (:meth:`inertias`; biped ankles 160-240x, quadruped legs
         40-400x), at which the
         zero-order-hold caps are far from any limit. Ideal actuators (``actuator_lag_s = 0``): one set of gains.
+
+        ``lag_capped_stance``: the stance gains capped at ``T = dt + actuator_lag_s`` too (a robot whose loaded legs
+        still ring with the lag: the quadruped's, measured in :mod:`sims.scenarios.quadruped`).
         """
         i_free, i_load = cls.inertias(spec, model, q)
 
@@ -92,6 +96,8 @@ class Gains:
 
         kp, kd = capped(control_dt)
         kp_swing, kd_swing = capped(control_dt + actuator_lag_s) if actuator_lag_s > 0 else (kp, kd)
+        if lag_capped_stance:
+            kp, kd = kp_swing, kd_swing
         return cls(kp=kp, kd=kd, kp_swing=kp_swing, kd_swing=kd_swing)
 
     @staticmethod

@@ -87,7 +87,8 @@ def controller_config(scenario: Scenario, controller: str, spec: RobotSpec, q0: 
     act = scenario.realism.actuator
     gains = Gains.design(spec, model, q0, scenario.gain_omega_rad_s, scenario.gain_zeta,
                          control_dt=CONTROL_DT_NS * 1e-9, kp_cap=scenario.gain_kp_cap,
-                         kd_cap=scenario.gain_kd_cap, actuator_lag_s=Gains.loop_lag_s(act.delay_s, act.bandwidth_hz))
+                         kd_cap=scenario.gain_kd_cap, actuator_lag_s=Gains.loop_lag_s(act.delay_s, act.bandwidth_hz),
+                         lag_capped_stance=scenario.lag_capped_stance)
     if gain_scale != 1.0:
         gains = gains.scaled(gain_scale)
     weights = None

@@ -50,6 +50,18 @@ The feedforward's chatter on the rock board (before issue 14: the front-left kne
   the knee's feedforward a velocity gain up to 0.10 N m s/rad, 3.5x its PD damping (0.030, at the
   zero-order-hold cap), so the feedforward carried the oscillation (recomputed with ``qd = 0`` in
   the drift: 0.85 -> 0.06). ``drift_velocity="planned"`` evaluates it at the plan's velocity.
+
+Under the realistic plant the PD+FF feedforward chattered again, in episodes, on flat ground and over the
+obstacles (second-difference ratio of the median joint 1.4 on a 3 s flat crawl, seed 0; 0.07 on the ideal plant).
+Switching the realism effects off one at a time: the sensor noise, the base estimator, the friction or the torque
+clamp off left it; the one-step actuator delay or the 100 Hz bandwidth off removed it (0.08). The lagging actuator
+made the leg PD ring (its feedback swung about 5 N m within 4 frames) with the stance gains at the zero-order-hold
+cap, which only the swing gains had been capped below for the lag; and where the feedforward's bounds (the effort
+limits minus that feedback) cut eq 15, the bound-aware solution jumped between them. With every gain capped for the
+loop's delay including the lag (``lag_capped_stance``: ``T = dt + lag``, the swing gains' cap) the feedforward's
+ratio is 0.069 and the feedback's 0.041 on that crawl, and PD+FF walks 0.11 m in 5 s on flat ground and over the
+obstacles (seed 0) without a fall. The biped's stance legs do not ring (their gains stay at its own caps, up to 13x
+the lag-capped ones, which its squats need).
 """
 
 from __future__ import annotations
@@ -105,6 +117,7 @@ def _crawl(name: str, description: str, terrain: str) -> Scenario:
         gain_kp_cap=COMPLIANT_KP_CAP,  # pdff; pd is stiff (controller_overrides)
         controller_overrides={"pd": {"gain_kp_cap": STIFF_KP_CAP}},
         gain_kd_cap=0.5,
+        lag_capped_stance=True,  # (module docstring: the realistic actuators' lag rang the stance legs)
         contact_mode="point",
         fall=FallCriteria(min_height_fraction=0.6, max_tilt_rad=math.radians(45.0)),
         ground_sink_m=0.002,

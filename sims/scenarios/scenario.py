@@ -210,6 +210,8 @@ class Scenario:
     gain_zeta: float = 1.0
     gain_kp_cap: float = 1.0  # kp <= cap I_free / dt^2 (see Gains.design)
     gain_kd_cap: float = 0.5  # kd <= cap I_free / dt
+    # the stance gains capped for the actuators' lag too, not only the swing gains (Gains.design; the quadruped)
+    lag_capped_stance: bool = False
     contact_mode: str = "point"  # the paper: 4 point contacts per foot (rank-deficient J_C, reduced by SVD)
     drift_velocity: str = "measured"  # eq 15's Jdot_C qd at the measured or the planned velocity (ControllerConfig)
     weights: Mapping[str, float] = field(default_factory=dict)  # for controller "pdff_weighted"
@@ -291,6 +293,7 @@ class Scenario:
             "gain_zeta": self.gain_zeta,
             "gain_kp_cap": self.gain_kp_cap,
             "gain_kd_cap": self.gain_kd_cap,
+            "lag_capped_stance": self.lag_capped_stance,
             "contact_mode": self.contact_mode,
             "weights": dict(self.weights),
             "balance": None if self.balance is None else self.balance.to_json(),

@@ -88,3 +88,25 @@ def test_swing_gains_are_capped_by_the_actuators_lag():
     right = [real.controller.model.joint_index(j) for j in real.controller.model.joint_names if j.startswith("r_")]
     np.testing.assert_array_equal(kp[left], gr.kp_swing[left])
     np.testing.assert_array_equal(kp[right], gr.kp[right])
+
+
+def test_the_quadrupeds_stance_gains_are_capped_by_the_lag_too():
+    """The quadruped (``lag_capped_stance``): under the realistic actuators every gain, stance and swing, is capped
+    for the loop's delay with the lag, ``kp = min(omega^2 I_load, kp_cap I_free / (dt + lag)^2)`` and ``kd`` alike,
+    below the ideal plant's zero-order-hold caps; on the ideal plant the gains are those caps, as before."""
+    ideal = prepare(get_scenario("quadruped_flat"), "pdff", duration_s=0.01)
+    real = prepare(get_scenario("quadruped_flat").with_plant("realistic", {"model_error.mass_fraction": 0.0,
+                                                                           "model_error.com_m": 0.0,
+                                                                           "model_error.inertia_fraction": 0.0}),
+                   "pdff", duration_s=0.01)
+    gi, gr = ideal.controller.config.gains, real.controller.config.gains
+    sc, act = real.scenario, real.scenario.realism.actuator
+    assert sc.lag_capped_stance and not gi.scheduled and not gr.scheduled
+    i_free, i_load = Gains.inertias(real.spec, real.controller.model, real.q0)
+    T = 0.002 + Gains.loop_lag_s(act.delay_s, act.bandwidth_hz)
+    w = sc.gain_omega_rad_s
+    np.testing.assert_allclose(gr.kp, np.minimum(w**2 * i_load, sc.gain_kp_cap * i_free / T**2), rtol=1e-12)
+    np.testing.assert_allclose(gr.kd, np.minimum(2 * sc.gain_zeta * w * i_load, sc.gain_kd_cap * i_free / T),
+                               rtol=1e-12)
+    np.testing.assert_allclose(gi.kp, np.minimum(w**2 * i_load, sc.gain_kp_cap * i_free / 0.002**2), rtol=1e-12)
+    assert np.all(gr.kp < gi.kp) and np.all(gr.kd < gi.kd)
