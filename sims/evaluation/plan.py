@@ -75,11 +75,10 @@ class Matrix:
 #: ``make evaluate``'s matrix, sized by the 8-minute budget on 2 cores (measured costs: the README's Results): the
 #: realistic headline gets the seeds; the ideal plant (an upper bound, less variable) one or two; knee sparing (a
 #: ratio of torques on a squat without contact changes, not a chaotic outcome) one. The stepping sweep runs 0 (the
-#: control), 150 and 250 N in both directions: with 3 seeds and 2 controllers 30 runs (50 N was survived by every
-#: seed of both controllers in the 50-250 N sweep, the least informative point; each magnitude costs 12 runs). The
-#: quadruped walks 5 s of its 20 s crawl (its first five swings after the 0.5 s settle): its 2 kHz plant and the
-#: terrain reflexes make it the costliest robot per simulated second (2-3 CPU s), and at 10 s its 24 logs alone
-#: took 537 of the 982 recording CPU seconds
+#: control), 50, 150 and 250 N in both directions: with 3 seeds and 2 controllers 42 runs (each magnitude costs 12 runs
+#: and about 30 s of the wall time). The quadruped walks 5 s of its 20 s crawl (its first five swings after the 0.5 s
+#: settle): its 2 kHz plant and the terrain reflexes make it the costliest robot per simulated second (1.5-3 CPU s),
+#: and at 10 s its 24 logs alone took 537 of the 982 recording CPU seconds
 FULL = Matrix(seeds={
     "biped_stand": {"realistic": 1, "ideal": 1},
     "biped_squat_slow": {"realistic": 3, "ideal": 1},
@@ -90,7 +89,7 @@ FULL = Matrix(seeds={
     "quadruped_flat": {"realistic": 3, "ideal": 1},
     "quadruped_obstacles": {"realistic": 3, "ideal": 1},
     "quadruped_rockboard": {"realistic": 3, "ideal": 1},
-}, push_magnitudes_N=(0.0, 150.0, 250.0), quadruped_s=5.0)
+}, push_magnitudes_N=(0.0, 50.0, 150.0, 250.0), quadruped_s=5.0)
 
 QUICK = Matrix(seeds={name: {"realistic": 1, "ideal": int(name != CALIBRATION_SCENARIO)} for name in FULL.seeds},
                push_magnitudes_N=(0.0, 150.0, 250.0), quadruped_s=3.0)
