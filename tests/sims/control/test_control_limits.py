@@ -9,7 +9,7 @@ import sims.robots
 from pipeline import RobotProfile, point_cone_rows, wrench_cone_rows
 from sims.control.gains import Gains
 from sims.control.limits import ContactForceLimits, ControlLimits, shrink_polygon
-from sims.run import prepare
+from sims.run import Setup, prepare
 from sims.scenarios import get_scenario
 
 ROUNDING = 1e-12  # the same products summed in another order
@@ -63,15 +63,23 @@ def test_shrunk_sole_keeps_its_shape_inside():
     assert np.all(np.abs(small) < np.abs(rect)) and np.all(np.sign(small) == np.sign(rect))
 
 
+#: the realistic profile without its seeded model error: the controller's model is the plant's, so the gains differ
+#: only by what the actuators' lag does to them
+_NO_MODEL_ERROR = {"model_error.mass_fraction": 0.0, "model_error.com_m": 0.0, "model_error.inertia_fraction": 0.0}
+
+
+def _ideal_and_realistic(scenario: str) -> tuple[Setup, Setup]:
+    """``scenario``'s PD+FF setup on the ideal plant and on the realistic one without model error."""
+    sc = get_scenario(scenario)
+    return (prepare(sc, "pdff", duration_s=0.01),
+            prepare(sc.with_plant("realistic", _NO_MODEL_ERROR), "pdff", duration_s=0.01))
+
+
 def test_swing_gains_are_capped_by_the_actuators_lag():
     """Ideal actuators give one set of gains (the zero-order hold's caps); a realistic profile's delay and bandwidth
     lower the caps of a leg whose foot is in the air, to ``I_free / (dt + lag)^2`` and ``/ (dt + lag)``, and keep the
     stance gains; the controller uses the swing gains on the joints of the feet not in its stance."""
-    ideal = prepare(get_scenario("biped_stepping"), "pdff", duration_s=0.01)
-    real = prepare(get_scenario("biped_stepping").with_plant("realistic", {"model_error.mass_fraction": 0.0,
-                                                                           "model_error.com_m": 0.0,
-                                                                           "model_error.inertia_fraction": 0.0}),
-                   "pdff", duration_s=0.01)
+    ideal, real = _ideal_and_realistic("biped_stepping")
     gi, gr = ideal.controller.config.gains, real.controller.config.gains
     assert not gi.scheduled and gr.scheduled
     np.testing.assert_array_equal(gr.kp, gi.kp)
@@ -94,11 +102,7 @@ def test_the_quadrupeds_stance_gains_are_capped_by_the_lag_too():
     """The quadruped (``lag_capped_stance``): under the realistic actuators every gain, stance and swing, is capped
     for the loop's delay with the lag, ``kp = min(omega^2 I_load, kp_cap I_free / (dt + lag)^2)`` and ``kd`` alike,
     below the ideal plant's zero-order-hold caps; on the ideal plant the gains are those caps, as before."""
-    ideal = prepare(get_scenario("quadruped_flat"), "pdff", duration_s=0.01)
-    real = prepare(get_scenario("quadruped_flat").with_plant("realistic", {"model_error.mass_fraction": 0.0,
-                                                                           "model_error.com_m": 0.0,
-                                                                           "model_error.inertia_fraction": 0.0}),
-                   "pdff", duration_s=0.01)
+    ideal, real = _ideal_and_realistic("quadruped_flat")
     gi, gr = ideal.controller.config.gains, real.controller.config.gains
     sc, act = real.scenario, real.scenario.realism.actuator
     assert sc.lag_capped_stance and not gi.scheduled and not gr.scheduled
