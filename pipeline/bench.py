@@ -8,8 +8,10 @@
    per-frame loop (per-message CDR decode with ``mcap_ros2``, per-frame Pinocchio, per-frame numpy QR
    eq 15 and eq 17 only);
 3. peak memory (max RSS of a fresh process) replaying a 1-minute and a 10-minute log made by tiling
-   that log's frames: it must not grow with the log length;
-4. the per-frame time of each contact-force estimator inside the replay (:func:`benchmark_estimators`);
+   that log's frames: it must not grow with the log length; and ``fbid batch`` on copies of the log with 2
+   workers vs 1 (:func:`benchmark_workers`);
+4. the per-frame time of each contact-force estimator inside the replay (:func:`benchmark_estimators`), and of
+   each named step of the replay (:func:`benchmark_steps`);
 5. log I/O: writing and reading a synthetic biped-sized log (:func:`benchmark_logio`), and gathering one
    channel's payloads from a decompressed chunk by scanning record heads vs the ``mcap`` library's
    ``breakup_chunk`` (:func:`benchmark_gather`): the measured reasons behind the hand-written parts of
@@ -177,6 +179,65 @@ def benchmark_estimators(path: Path, repeats: int = 2) -> dict[str, Any]:
             for k, v in seconds.items():
                 best[k] = min(best.get(k, np.inf), 1e6 * v / frames)
     return {"log": str(path), "us_per_frame": best, "replay_us_per_frame": totals}
+
+
+#: The named steps of a replayed frame: label, module (path suffix), function. Nested steps are indented.
+REPLAY_STEPS = (
+    ("decode (chunks, record heads, CDR)", "io/fbid_source.py", "batches"),
+    ("Pinocchio: M, h, J_C, Jdot_C v", "robot/model.py", "batch_dynamics"),
+    ("Pinocchio: C v, C^T v (momentum)", "robot/model.py", "coriolis_products"),
+    ("Pinocchio: foot rotations", "robot/model.py", "frame_rotations"),
+    ("eq 15-17 (decomposition)", "dynamics/decomposition.py", "inverse_dynamics"),
+    ("force sources, every estimator", "replay/steps.py", "_per_foot"),
+    ("  momentum", "replay/estimators.py", "momentum"),
+    ("  feasible (cone projection QP)", "replay/estimators.py", "feasible"),
+    ("  eq17-smooth", "replay/estimators.py", "eq17_smooth"),
+    ("  eq6", "replay/estimators.py", "eq6"),
+    ("  smoothing derivatives", "state/differentiate.py", "local_polynomial_derivatives"),
+    ("feasibility checks", "replay/feasibility.py", "check_batch"),
+    ("continuity (canonical Q, jumps)", "replay/continuity.py", "step"),
+    ("cond_J", "replay/steps.py", "_cond_J"),
+    ("constraint consistency", "dynamics/checks.py", "constraint_consistency"),
+)
+
+
+def benchmark_steps(path: Path) -> dict[str, float]:
+    """Microseconds per frame of each named step (:data:`REPLAY_STEPS`) of the replay of ``path`` with every check
+    on, and the total: cumulative times under ``cProfile``, which inflates Python-heavy steps alike, so compare the
+    steps of one run with each other, not with the un-profiled frames/s."""
+    import cProfile
+    import pstats
+
+    from .replay import ReplayConfig, replay_frames
+
+    def run() -> int:
+        with open_log(path) as log:
+            return sum(b.batch.n_frames for b in replay_frames(log, ReplayConfig()))
+
+    run()  # caches warm
+    prof = cProfile.Profile()
+    prof.enable()
+    frames = run()
+    prof.disable()
+    stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    out = {label: 1e6 * sum(v[3] for k, v in stats.items() if k[0].endswith(f"/{file}") and k[2] == fn) / frames
+           for label, file, fn in REPLAY_STEPS}
+    out["total (replay_frames)"] = 1e6 * sum(v[3] for k, v in stats.items()
+                                             if k[0].endswith("/replay/run.py") and k[2] == "replay_frames") / frames
+    return out
+
+
+def benchmark_workers(path: Path, copies: int = 4, repeats: int = 2) -> dict[str, Any]:
+    """``fbid batch`` (process pool) over ``copies`` copies of ``path`` with 1 and 2 workers, in turns in one run
+    (:func:`pipeline.batch.bench.benchmark_batch`): the ratio of 2 workers to 1 on this machine."""
+    import shutil
+
+    from .batch.bench import benchmark_batch
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(copies):
+            shutil.copy(path, Path(tmp) / f"copy{i}.mcap")
+        return benchmark_batch([tmp], (1, 2), engine="process", repeats=repeats)
 
 
 def _tiled_log(src: Path, dst: Path, minutes: float) -> int:
@@ -385,6 +446,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  peak memory, {minutes:g}-minute log ({frames} frames): "
                       f"{mem[f'{minutes:g} min']['peak_rss_MB']:.0f} MB")
         results["memory"] = mem
+        wk = benchmark_workers(args.log)
+        results["workers"] = wk
+        print(f"  2 workers vs 1 {wk['speedup'][1]:10.2f} x   (fbid batch, process pool, {wk['logs']} copies of the "
+              f"log: {wk['frames_per_s'][0]:.0f} -> {wk['frames_per_s'][1]:.0f} frames/s)")
         est = benchmark_estimators(args.log)
         results["estimators"] = est
         print(f"contact-force estimators in the replay of {args.log} (us per frame, best of 2):")
@@ -392,6 +457,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {name:<16}{us:8.1f}")
         for label, us in est["replay_us_per_frame"].items():
             print(f"  replay, {label:<14}{us:8.1f}  ({1e6 / us:.0f} frames/s)")
+        steps = benchmark_steps(args.log)
+        results["steps"] = steps
+        print(f"where a replayed frame's time goes ({args.log}, every check on, us per frame under cProfile):")
+        for label, us in steps.items():
+            print(f"  {label:<36}{us:8.1f}")
         g = benchmark_gather(args.log)
         results["gather"] = g
         print(f"gathering /fbid/control payloads from the decompressed chunks ({g['messages']:.0f} messages):")

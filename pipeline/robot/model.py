@@ -473,13 +473,13 @@ class RobotModel:
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
         self._check_states(q, v)
-        Cv, CTv = np.empty(v.shape), np.empty(v.shape)
+        C = np.empty((q.shape[0], self.nv, self.nv))
         model, data = self.model, self._data
+        C_view = data.C  # a numpy view of the Data's own storage, filled by each call
         for i in range(q.shape[0]):
-            C = pin.computeCoriolisMatrix(model, data, q[i], v[i])
-            Cv[i] = C @ v[i]
-            CTv[i] = v[i] @ C
-        return Cv, CTv
+            pin.computeCoriolisMatrix(model, data, q[i], v[i])
+            C[i] = C_view
+        return np.einsum("fij,fj->fi", C, v), np.einsum("fji,fj->fi", C, v)
 
     def frame_rotations(self, q: np.ndarray, names: Sequence[str]) -> np.ndarray:
         """World rotations ``(F, len(names), 3, 3)`` of the contacts or frames ``names`` over ``q (F, nq)``."""

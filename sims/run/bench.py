@@ -36,10 +36,11 @@ class _NullSink:
 
 
 def recording_cost(scenario: str, controller: str, duration_s: float, repeats: int = 3) -> dict[str, float]:
-    """``{frames, null_s, mcap_s, recording_us_per_frame, recording_share, bytes_per_frame}``, best of ``repeats``
-    (the two alternate, so a burst of load hits both)."""
+    """``{frames, null_s, mcap_s, recording_us_per_frame, recording_share, bytes_per_frame, realtime_factor,
+    realtime_factor_unrecorded}``, best of ``repeats`` (the two alternate, so a burst of load hits both); the real-time
+    factors are the simulated time over the CPU time of the recorded and of the unrecorded run."""
     best = {"null": float("inf"), "mcap": float("inf")}
-    frames, size = 0, 0
+    frames, size, dt_ns = 0, 0, 0
     for _ in range(repeats):
         for kind in ("null", "mcap"):
             setup = prepare(get_scenario(scenario), controller, duration_s=duration_s)
@@ -53,11 +54,12 @@ def recording_cost(scenario: str, controller: str, duration_s: float, repeats: i
                         result = simulate(setup, McapSink(writer))
                     size = path.stat().st_size
                 best[kind] = min(best[kind], time.process_time() - t0)
-                frames = result.frames
+                frames, dt_ns = result.frames, setup.header.control_dt_ns
     cost = best["mcap"] - best["null"]
     return {"frames": float(frames), "null_s": best["null"], "mcap_s": best["mcap"],
             "recording_us_per_frame": 1e6 * cost / frames, "recording_share": cost / best["mcap"],
-            "bytes_per_frame": size / frames}
+            "bytes_per_frame": size / frames, "realtime_factor": frames * dt_ns * 1e-9 / best["mcap"],
+            "realtime_factor_unrecorded": frames * dt_ns * 1e-9 / best["null"]}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -73,7 +75,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         r = recording_cost(scenario, controller, args.duration, args.repeats)
         print(f"{scenario}/{controller}: {r['frames']:.0f} frames, {r['frames'] / r['null_s']:.0f} frames/s without a "
               f"log, {r['frames'] / r['mcap_s']:.0f} with; recording {r['recording_us_per_frame']:.0f} us/frame = "
-              f"{100 * r['recording_share']:.1f} % of the run; {r['bytes_per_frame']:.0f} B/frame", flush=True)
+              f"{100 * r['recording_share']:.1f} % of the run; {r['bytes_per_frame']:.0f} B/frame; "
+              f"{r['realtime_factor']:.2f}x real time recorded, {r['realtime_factor_unrecorded']:.2f}x unrecorded "
+              "(simulated s per CPU s)", flush=True)
     return 0
 
 
