@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..scenarios import CONTROL_DT_NS, SCENARIOS, SIM_DT_NS, PlannedSource
+from ..scenarios import CONTROL_DT_NS, SCENARIOS, PlannedSource
 from .cache import Manifest
 from .experiments import FigureInputs, Measured
 from .experiments.calibration import CALIBRATION_CONTROLLER, CLOSED_LOOP_SCENARIO
@@ -229,7 +229,9 @@ def evaluate(
         "runs": len(runs),
         "simulated_s": sum(r.duration_s for r in runs),
         "control_rate_hz": 1e9 / CONTROL_DT_NS,
-        "sim_rate_hz": 1e9 / SIM_DT_NS,
+        # each robot's plant rate (the quadruped steps at 2 kHz, the bipeds at 1 kHz)
+        "sim_rates_hz": {robot: 1e9 / dt for robot, dt in sorted({(SCENARIOS[r.scenario].robot,
+                                                                    SCENARIOS[r.scenario].sim_dt_ns) for r in runs})},
         "aim_factor": AIM_FACTOR,
         "budget_wall_s": BUDGET_WALL_S,
         "budget_cpus": BUDGET_CPUS,

@@ -105,6 +105,11 @@ def write_figures(r: Mapping[str, Any], inputs: FigureInputs) -> dict[str, str]:
     return made
 
 
+def _rates(rates: Mapping[str, float]) -> str:
+    """``{robot: Hz}`` as prose: ``1000 Hz (biped), 2000 Hz (quadruped)``."""
+    return ", ".join(f"{fmt(hz)} Hz ({robot})" for robot, hz in rates.items()) or "n/a"
+
+
 def _speed_md(r: Mapping[str, Any]) -> list[str]:
     sp = r.get("speed", {})
     if not sp:
@@ -113,8 +118,9 @@ def _speed_md(r: Mapping[str, Any]) -> list[str]:
     rt = meta.get("realtime_factor", {})
     load = meta.get("load_average_1min", {})
     return ["## Simulation speed", "",
-            f"Simulated / wall-clock seconds while recording (DART at {fmt(meta.get('sim_rate_hz'))} Hz + control at "
-            f"{fmt(meta.get('control_rate_hz'))} Hz + MCAP): {fmt(rt.get('min'), '.2f')} to {fmt(rt.get('max'), '.2f')}"
+            "Simulated / wall-clock seconds while recording (DART at "
+            f"{_rates(meta.get('sim_rates_hz', {}))} + control at {fmt(meta.get('control_rate_hz'))} Hz + MCAP): "
+            f"{fmt(rt.get('min'), '.2f')} to {fmt(rt.get('max'), '.2f')}"
             f"x real time (CPU {fmt(meta.get('cpu_s_per_simulated_s'), '.2f')} s per simulated s) over "
             f"{rt.get('logs')} logs, {meta.get('jobs')} recording at a time on {meta.get('cpus')} CPUs "
             f"(1-minute load average {fmt(load.get('start'), '.1f')} at the start, "

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.io.reader import open_log
 from sims.evaluation import EXPERIMENTS, MASS_SCALES, NOTEBOOKS, evaluate, execute_notebooks, main
 from sims.evaluation.experiments import FigureInputs
 from sims.evaluation.experiments.common import aggregate
@@ -96,6 +97,12 @@ def test_results_json_has_the_documented_keys(evaluation):
                                 "contact_switches", "realtime_factor"}
         assert flat[c]["realtime_factor"] > 0
     assert "quadruped_flat" in disk["quadruped"]["ideal"]
+    # each robot's plant rate, as its logs' headers have it (the quadruped's plant steps at 2 kHz)
+    rates = {}
+    for path in (root / "logs").rglob("*.mcap"):
+        with open_log(path) as log:
+            rates[log.header.robot_spec.name] = 1e9 / log.header.sim_dt_ns
+    assert disk["meta"]["sim_rates_hz"] == rates == {"biped": 1000.0, "quadruped": 2000.0}
 
 
 def test_logs_replays_studies_and_report_have_the_documented_keys(evaluation):
