@@ -55,6 +55,9 @@ from sims.scenarios import get_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 FUZZ_EXAMPLES = int(os.environ.get("FBID_FUZZ_EXAMPLES", "50"))
+# make test's fuzzing is the same examples every run (a test's outcome must not change between runs of one commit);
+# make fuzz (FBID_FUZZ_EXAMPLES set) explores new ones each time
+FUZZ_DERANDOMIZE = "FBID_FUZZ_EXAMPLES" not in os.environ
 DT_NS = 2_000_000
 SMALL_CHUNK = 16 * 1024  # several chunks from a 0.2 s log, so chunk shuffles and mid-chunk cuts exist
 FOOTER_SIZE = 29  # opcode, length, summary_start, summary_offset_start, summary_crc
@@ -930,7 +933,7 @@ SPEC_KEYS = ["name", "urdf_xml", "contact_points", "feet", "foot_frames", "foot_
              "nominal_base_height_m"]
 
 
-@settings(max_examples=2 * FUZZ_EXAMPLES, deadline=None, database=None)
+@settings(max_examples=2 * FUZZ_EXAMPLES, deadline=None, database=None, derandomize=FUZZ_DERANDOMIZE)
 @given(key=st.sampled_from([str(k) for k in MetaKey] + SPEC_KEYS), value=JSON,
        inner=st.sampled_from(["", "l_foot_c0", "l_foot"]))
 @pytest.mark.slow
@@ -997,7 +1000,7 @@ def test_fuzzed_logs_replay_or_raise_only_our_errors(
     work = tmp_path_factory.mktemp("fuzz") / "fuzz.mcap"
     outcomes: dict[str, int] = {}
 
-    @settings(max_examples=FUZZ_EXAMPLES, deadline=None, database=None,
+    @settings(max_examples=FUZZ_EXAMPLES, deadline=None, database=None, derandomize=FUZZ_DERANDOMIZE,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(OPS)
     def run(ops: list[tuple[str, int, int]]) -> None:
