@@ -193,7 +193,7 @@ REPLAY_STEPS = (
     ("  feasible (cone projection QP)", "replay/estimators.py", "feasible"),
     ("  eq17-smooth", "replay/estimators.py", "eq17_smooth"),
     ("  eq6", "replay/estimators.py", "eq6"),
-    ("  smoothing derivatives", "state/differentiate.py", "local_polynomial_derivatives"),
+    ("  smoothing derivatives", "state/differentiate.py", "_derivatives"),
     ("feasibility checks", "replay/feasibility.py", "check_batch"),
     ("continuity (canonical Q, jumps)", "replay/continuity.py", "step"),
     ("cond_J", "replay/steps.py", "_cond_J"),

@@ -80,27 +80,46 @@ def cutoff_constant(degree: int) -> float:
 
 
 def _filter_rows(
-    t: np.ndarray, idx: np.ndarray, half_width_s: float, degree: int, orders: tuple[int, ...]
+    t: np.ndarray, idx: np.ndarray, half_width_s: float, degree: int, orders: tuple[int, ...],
+    t_ns: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """The linear filters of the fit at the samples ``idx``: neighbour indices ``cols (M, W)``, one weight
     row ``(M, W)`` per order (``sum_w L[m, w] x[cols[m, w]]`` is that derivative at ``t[idx[m]]``), and
-    ``ok (M,)``: the window holds at least ``2 p + 1`` samples."""
+    ``ok (M,)``: the window holds at least ``2 p + 1`` samples.
+
+    A filter depends only on its window's stamps relative to its centre, so it is computed once per run of samples
+    with the same pattern of them (on a log of constant rate: one for the interior, a few for the ends and gaps)
+    and shared by the run. With the integer stamps ``t_ns`` the offsets are exact integers (``u`` their
+    value in seconds over ``h``), so every sample of one pattern shares its filter whatever the batch; without,
+    the patterns are the float offsets ``t[j] - t[i]``, bit for bit.
+    """
     lo = np.searchsorted(t, t[idx] - half_width_s, side="left")
     hi = np.searchsorted(t, t[idx] + half_width_s, side="right")
     W = int(np.max(hi - lo)) if idx.size else 0
     cols = lo[:, None] + np.arange(W)[None, :]  # (M, W) candidate neighbours
     valid = cols < hi[:, None]
     cols = np.minimum(cols, t.size - 1)
-    u = (t[cols] - t[idx][:, None]) / half_width_s  # (M, W), in [-1, 1]
-    w = np.where(valid, _biweight(u), 0.0)
+    if t_ns is None:
+        offsets = t[cols] - t[idx][:, None]  # (M, W) s
+        key = np.where(valid, offsets, np.inf).view(np.int64)
+    else:
+        off_ns = t_ns[cols] - t_ns[idx][:, None]  # exact
+        key = np.where(valid, off_ns, np.iinfo(np.int64).min)
+        offsets = off_ns.astype(float) / NS_PER_S
+    # runs of samples with the pattern of the sample before (a constant-rate stretch is one run)
+    starts = np.ones(idx.size, dtype=bool)
+    starts[1:] = np.any(key[1:] != key[:-1], axis=1)
+    first, inverse = np.flatnonzero(starts), np.cumsum(starts) - 1
+    u = offsets[first] / half_width_s  # (P, W) the distinct patterns, in [-1, 1]
+    w = np.where(valid[first], _biweight(u), 0.0)
     ok = np.count_nonzero(w > 0, axis=1) >= 2 * degree + 1
-    A = u[:, :, None] ** np.arange(degree + 1)  # (M, W, p+1)
-    AwT = np.swapaxes(A * w[:, :, None], 1, 2)  # (M, p+1, W)
-    G = AwT @ A  # (M, p+1, p+1), positive definite where ok
+    A = u[:, :, None] ** np.arange(degree + 1)  # (P, W, p+1)
+    AwT = np.swapaxes(A * w[:, :, None], 1, 2)  # (P, p+1, W)
+    G = AwT @ A  # (P, p+1, p+1), positive definite where ok
     G[~ok] = np.eye(degree + 1)
-    rows = np.linalg.solve(G, AwT)  # (M, p+1, W): the coefficients c = rows @ x
-    L = [rows[:, k, :] * (math.factorial(k) / half_width_s**k) for k in orders]
-    return cols, L, ok
+    rows = np.linalg.solve(G, AwT)  # (P, p+1, W): the coefficients c = rows @ x
+    L = [(rows[:, k, :] * (math.factorial(k) / half_width_s**k))[inverse] for k in orders]
+    return cols, L, ok[inverse]
 
 
 def _check(t: np.ndarray, n: int, half_width_s: float, degree: int, orders: tuple[int, ...]) -> None:
@@ -137,13 +156,18 @@ def local_polynomial_derivatives(
         one ``(M, ...)`` array per entry of ``orders``; NaN where the window holds fewer than ``2 p + 1``
         samples.
     """
-    t = np.asarray(t_s, dtype=float)
+    return _derivatives(np.asarray(t_s, dtype=float), None, x, half_width_s, degree, orders, at)
+
+
+def _derivatives(t: np.ndarray, t_ns: np.ndarray | None, x: np.ndarray, half_width_s: float, degree: int,
+                 orders: tuple[int, ...], at: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """:func:`local_polynomial_derivatives` on ``t`` (s), with the same stamps as integers ``t_ns`` if known."""
     X = np.asarray(x, dtype=float)
     _check(t, X.shape[0] if X.ndim else -1, half_width_s, degree, orders)
     idx = np.arange(t.size) if at is None else np.asarray(at, dtype=int)
     if idx.size == 0:
         return tuple(np.zeros((0, *X.shape[1:])) for _ in orders)
-    cols, L, ok = _filter_rows(t, idx, half_width_s, degree, orders)
+    cols, L, ok = _filter_rows(t, idx, half_width_s, degree, orders, t_ns)
     flat = X.reshape(t.size, -1)[cols]  # (M, W, C)
     out = []
     for Lk in L:
@@ -176,10 +200,11 @@ class SmoothingDifferentiator:
 
     def __call__(self, t_ns: np.ndarray, x: np.ndarray, orders: tuple[int, ...] = (0, 1, 2),
                  at: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
-        """:func:`local_polynomial_derivatives` on integer-ns stamps (times taken relative to the first)."""
+        """:func:`local_polynomial_derivatives` on integer-ns stamps (times taken relative to the first; the window
+        offsets exact, so one filter serves every sample of a constant-rate stretch)."""
         t = np.asarray(t_ns, dtype=np.int64)
         t_s = (t - t[0]).astype(float) / NS_PER_S if t.size else t.astype(float)
-        return local_polynomial_derivatives(t_s, x, self.half_width_s, self.degree, orders, at)
+        return _derivatives(t_s, t, x, self.half_width_s, self.degree, orders, at)
 
 
 class BaseMotion(NamedTuple):

@@ -100,6 +100,36 @@ def test_a_batch_evaluated_with_its_context_equals_the_whole_signal():
         np.testing.assert_array_equal(u, v)
 
 
+def test_shared_filters_equal_a_weighted_fit_at_every_sample():
+    """Samples of one stamp pattern share one filter (:func:`_filter_rows`'s runs): on integer-ns stamps at a
+    constant 500 Hz with jittered stretches and a gap, every sample's derivatives equal an independent weighted
+    polynomial fit of its own window (numpy's ``polyfit`` with the biweight weights), at the interior, the ends,
+    the jitter and the gap, and in every batching."""
+    rng = np.random.default_rng(4)
+    dt = 2_000_000
+    steps = np.full(1200, dt)
+    steps[300:400] += rng.integers(-300_000, 300_000, 100)  # jitter
+    steps[700] = 40 * dt  # a gap
+    t_ns = 10**12 + np.cumsum(steps).astype(np.int64)
+    x = np.cumsum(rng.normal(size=(t_ns.size, 3)), axis=0) * 1e-2
+    sd = SmoothingDifferentiator(20.0)
+    h = sd.half_width_s
+    at = np.concatenate([np.arange(0, 40), np.arange(280, 420), np.arange(680, 730), np.arange(1160, 1200)])
+    got = sd(t_ns, x, (0, 1, 2), at)
+    t_s = (t_ns - t_ns[0]) / 1e9
+    for m, i in enumerate(at):
+        near = np.abs(t_s - t_s[i]) <= h
+        u = (t_s[near] - t_s[i]) / h
+        w = (1 - u * u) ** 2
+        c = np.polynomial.polynomial.polyfit(u, x[near], sd.degree, w=np.sqrt(w))  # (p+1, 3)
+        for k in range(3):
+            ref = math.factorial(k) * c[k] / h**k
+            np.testing.assert_allclose(got[k][m], ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+    again = sd(t_ns, x, (0, 1, 2), at[::-1])  # another order of the samples: other runs, the same filters
+    for g, a in zip(got, again, strict=True):
+        np.testing.assert_array_equal(g, a[::-1])
+
+
 def test_too_few_samples_in_the_window_give_nan_not_a_fit():
     """A window with fewer than 2p + 1 samples (a gap in the stamps) gives NaN for that frame."""
     t = np.concatenate([np.arange(50) * 0.002, 1.0 + np.arange(50) * 0.002])
