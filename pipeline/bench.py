@@ -185,6 +185,7 @@ def benchmark_estimators(path: Path, repeats: int = 2) -> dict[str, Any]:
 REPLAY_STEPS = (
     ("decode (chunks, record heads, CDR)", "io/fbid_source.py", "batches"),
     ("Pinocchio: M, h, J_C, Jdot_C v", "robot/model.py", "batch_dynamics"),
+    ("  contact rows by lever arm", "robot/levers.py", "lever_rows"),
     ("Pinocchio: C v, C^T v (momentum)", "robot/model.py", "coriolis_products"),
     ("Pinocchio: foot rotations", "robot/model.py", "frame_rotations"),
     ("eq 15-17 (decomposition)", "dynamics/decomposition.py", "inverse_dynamics"),

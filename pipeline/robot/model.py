@@ -40,6 +40,7 @@ import pinocchio as pin
 
 from ..errors import InputError, ModelError, UnknownNameError
 from .inertias import BodyInertia, apply_body_inertias
+from .levers import JointRows, lever_rows, support_columns
 
 __all__ = ["Contact", "FrameDynamics", "RobotModel"]
 
@@ -160,6 +161,8 @@ class RobotModel:
 
     def __post_init__(self) -> None:
         self._data = self.model.createData()
+        # q, joint -> slot and oMi (F, joints, 4, 4) of the last 4 batch_dynamics calls (frame_rotations reuses them)
+        self._poses: list[tuple[np.ndarray, dict[int, int], np.ndarray]] = []
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -366,6 +369,36 @@ class RobotModel:
                 row += 6
         return out
 
+    def _frame_joint(self, name: str) -> tuple[int, np.ndarray]:
+        """The joint carrying contact ``name`` and the contact's position in that joint's frame (m)."""
+        f = self.model.frames[self._frame_ids[name]]
+        return int(f.parentJoint), np.array(f.placement.translation, dtype=float)
+
+    def _support(self, joint: int) -> np.ndarray:
+        """The velocity columns of ``joint`` and of the joints supporting it."""
+        m = self.model
+        return support_columns(list(m.parents), [jm.idx_v for jm in m.joints], [jm.nv for jm in m.joints], joint)
+
+    def _place_rows(self, J: np.ndarray, d: np.ndarray, key: tuple[str, ...], frames: list[int], F: int,
+                    rows: Mapping[str, tuple[JointRows, int]]) -> None:
+        """The rows of contact set ``key`` into ``J (F, m, nv)`` and ``d (F, m)`` at its ``frames``."""
+        every = len(frames) == F
+        idx = np.asarray(frames, dtype=np.intp)
+        at = slice(None) if every else idx
+        row = 0
+        for n in key:
+            jr, c = rows[n]
+            blocks = [(jr.J_lin[at, c], jr.d_lin[at, c])]
+            if self.contacts[n].rows == 6:
+                blocks.append((jr.J_ang[at], jr.d_ang[at]))
+            for Jb, db in blocks:  # rows row..row+2 on the joint's columns
+                if every:
+                    J[:, row : row + 3, jr.cols] = Jb
+                else:
+                    J[np.ix_(idx, np.arange(row, row + 3), jr.cols)] = Jb
+                d[at, row : row + 3] = db
+                row += 3
+
     @staticmethod
     def _lower(n: int, _cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}) -> tuple[np.ndarray, np.ndarray]:  # noqa: B006
         idx = _cache.get(n)
@@ -418,37 +451,33 @@ class RobotModel:
         J = np.zeros((F, m_max, nv))
         d = np.zeros((F, m_max))
         model, data = self.model, self._data
-        getJ, getA, getAs = pin.getFrameJacobian, pin.getFrameClassicalAcceleration, pin.getFrameAcceleration
+        # the joints that carry the contacts of any set: one placement and one drift each per frame (see .levers)
+        used = sorted({n for key in frames_of for n in key})
+        placed = [self._frame_joint(n) for n in used]
+        joints = sorted({j for j, _ in placed})
+        Jw = np.empty((F, 6, nv))
+        H = np.empty((F, len(joints), 4, 4))
+        A = np.empty((F, len(joints), 6))
+        M_view, h_view, J_view = data.M, data.nle, data.J  # numpy views of the Data's own storage
+        oMi, acc = data.oMi, data.a
+        for i in range(F):
+            # one pass: forward kinematics with v and zero qdd (data.a is the drift), M, h, joint Jacobians
+            pin.computeAllTerms(model, data, q[i], v[i])
+            M[i] = M_view
+            h[i] = h_view
+            if joints:
+                Jw[i] = J_view
+                for js, j in enumerate(joints):
+                    H[i, js] = oMi[j].homogeneous
+                    A[i, js] = acc[j].vector
+        self._poses = [(q.copy(), {j: s for s, j in enumerate(joints)}, H), *self._poses[:3]]  # frame_rotations
+        rows: dict[str, tuple[JointRows, int]] = {}  # contact -> its joint's rows and its index among them
+        for js, j in enumerate(joints):
+            on_j = [(n, off) for n, (jn, off) in zip(used, placed, strict=True) if jn == j]
+            jr = lever_rows(Jw, H[:, js], A[:, js], v, self._support(j), np.array([off for _, off in on_j]))
+            rows.update({n: (jr, c) for c, (n, _) in enumerate(on_j)})
         for key, frames in frames_of.items():
-            fids = [self._frame_ids[n] for n in key]
-            six = [self.contacts[n].kind != "point" for n in key]
-            G, nc = len(frames), len(key)
-            Jl = np.empty((G, nc, 6, nv))
-            Al = np.empty((G, nc, 3))
-            Aa = np.zeros((G, nc, 3))
-            M_view, h_view = data.M, data.nle  # numpy views of the Data's own storage
-            for t, i in enumerate(frames):
-                # one pass: forward kinematics with v and zero qdd (data.a is the drift), M, h, joint Jacobians
-                pin.computeAllTerms(model, data, q[i], v[i])
-                M[i] = M_view
-                h[i] = h_view
-                pin.updateFramePlacements(model, data)
-                Jt, At, Aat = Jl[t], Al[t], Aa[t]
-                for c, fid in enumerate(fids):
-                    Jt[c] = getJ(model, data, fid, _LWA)
-                    At[c] = getA(model, data, fid, _LWA).linear
-                    if six[c]:
-                        # angular part: d/dt of the world-frame angular velocity = R * local angular accel.
-                        Aat[c] = getAs(model, data, fid, _LWA).angular
-            idx = np.asarray(frames)
-            row = 0
-            for c in range(nc):
-                k = 6 if six[c] else 3
-                J[idx, row : row + k] = Jl[:, c, :k]
-                d[idx, row : row + 3] = Al[:, c]
-                if six[c]:
-                    d[idx, row + 3 : row + 6] = Aa[:, c]
-                row += k
+            self._place_rows(J, d, key, frames, F, rows)
         lower = self._lower(nv)
         M[:, lower[0], lower[1]] = M[:, lower[1], lower[0]]  # pin 4.1 fills both halves; older ones the upper
         return FrameDynamics(M, h, J, d)
@@ -482,11 +511,20 @@ class RobotModel:
         return np.einsum("fij,fj->fi", C, v), np.einsum("fji,fj->fi", C, v)
 
     def frame_rotations(self, q: np.ndarray, names: Sequence[str]) -> np.ndarray:
-        """World rotations ``(F, len(names), 3, 3)`` of the contacts or frames ``names`` over ``q (F, nq)``."""
+        """World rotations ``(F, len(names), 3, 3)`` of the contacts or frames ``names`` over ``q (F, nq)`` (from the
+        joint placements of one of the last 4 :meth:`batch_dynamics` calls over the same ``q``, else one pass a
+        frame)."""
         q = np.asarray(q, dtype=float)
         ids = [self._frame_ids[n] if n in self._frame_ids else self.model.getFrameId(n) for n in names]
         out = np.empty((q.shape[0], len(ids), 3, 3))
         model, data = self.model, self._data
+        frames = [model.frames[f] for f in ids]
+        for last_q, slot, H in self._poses:
+            if all(f.parentJoint in slot for f in frames) and last_q.shape == q.shape and np.array_equal(last_q, q):
+                # the joint placements of a recent batch_dynamics pass over these very frames: oMf = oMi * placement
+                for k, f in enumerate(frames):
+                    out[:, k] = H[:, slot[f.parentJoint], :3, :3] @ f.placement.rotation
+                return out
         for i in range(q.shape[0]):
             pin.framesForwardKinematics(model, data, q[i])
             for k, fid in enumerate(ids):
