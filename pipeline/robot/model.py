@@ -45,6 +45,7 @@ from .levers import JointRows, lever_rows, support_columns
 __all__ = ["Contact", "FrameDynamics", "RobotModel"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_POSES_MAX_FRAMES = 16384  # batch_dynamics keeps the joint placements of its last 4 calls up to this many frames
 
 
 @dataclass(frozen=True)
@@ -470,7 +471,8 @@ class RobotModel:
                 for js, j in enumerate(joints):
                     H[i, js] = oMi[j].homogeneous
                     A[i, js] = acc[j].vector
-        self._poses = [(q.copy(), {j: s for s, j in enumerate(joints)}, H), *self._poses[:3]]  # frame_rotations
+        if F <= _POSES_MAX_FRAMES:  # for frame_rotations of the same frames (a replay's batch), memory bounded
+            self._poses = [(q.copy(), {j: s for s, j in enumerate(joints)}, H), *self._poses[:3]]
         rows: dict[str, tuple[JointRows, int]] = {}  # contact -> its joint's rows and its index among them
         for js, j in enumerate(joints):
             on_j = [(n, off) for n, (jn, off) in zip(used, placed, strict=True) if jn == j]
