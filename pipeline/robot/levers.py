@@ -23,21 +23,11 @@ These are the formulas behind Pinocchio's getters; the results agree with them t
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["JointRows", "lever_rows", "support_columns"]
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a x b`` over the last axis of broadcastable ``(..., 3)`` arrays (``np.cross`` without its overhead)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
+__all__ = ["JointRows", "lever_rows"]
 
 
 def _cross_columns(a: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -49,16 +39,6 @@ def _cross_columns(a: np.ndarray, B: np.ndarray) -> np.ndarray:
     out[..., 1, :] = a2 * b0 - a0 * b2
     out[..., 2, :] = a0 * b1 - a1 * b0
     return out
-
-
-def support_columns(parents: Sequence[int], idx_v: Sequence[int], nv_of: Sequence[int], joint: int) -> np.ndarray:
-    """The velocity columns (ascending) of ``joint`` and its ancestors (joint 0 is the universe)."""
-    cols: list[int] = []
-    j = joint
-    while j > 0:
-        cols.extend(range(idx_v[j], idx_v[j] + nv_of[j]))
-        j = parents[j]
-    return np.array(sorted(cols), dtype=np.intp)
 
 
 class JointRows(NamedTuple):
@@ -75,7 +55,7 @@ def lever_rows(J_world: np.ndarray, H: np.ndarray, A: np.ndarray, v: np.ndarray,
                offsets: np.ndarray) -> JointRows:
     """:class:`JointRows` of contacts at ``offsets (c, 3)`` (m, the joint's frame) on one joint, from ``J_world (F,
     6, nv)`` (``data.J``), the joint's ``H (F, 4, 4)`` (its ``oMi``) and ``A (F, 6)`` (its ``data.a``, joint frame),
-    ``v (F, nv)`` and ``cols`` (its supporting columns, :func:`support_columns`)."""
+    ``v (F, nv)`` and ``cols`` (its supporting columns: the joints of ``model.supports``)."""
     J_ang = J_world[:, 3:][:, :, cols]  # (F, 3, n)
     R, p_j = H[:, :3, :3], H[:, :3, 3]
     J_lin_j = J_world[:, :3][:, :, cols] - _cross_columns(p_j, J_ang)  # at the joint origin
@@ -86,6 +66,6 @@ def lever_rows(J_world: np.ndarray, H: np.ndarray, A: np.ndarray, v: np.ndarray,
     a_lin = np.einsum("fik,fk->fi", R, A[:, :3])
     r = np.einsum("fik,ck->fci", R, offsets)  # (F, c, 3) lever arms, world axes
     J_lin = J_lin_j[:, None] - _cross_columns(r, J_ang[:, None])
-    v_p = v_j[:, None] + _cross(omega[:, None], r)
-    d_lin = a_lin[:, None] + _cross(alpha[:, None], r) + _cross(omega[:, None], v_p)
+    v_p = v_j[:, None] + np.cross(omega[:, None], r)
+    d_lin = a_lin[:, None] + np.cross(alpha[:, None], r) + np.cross(omega[:, None], v_p)
     return JointRows(cols, J_lin, J_ang, d_lin, alpha)

@@ -40,7 +40,7 @@ import pinocchio as pin
 
 from ..errors import InputError, ModelError, UnknownNameError
 from .inertias import BodyInertia, apply_body_inertias
-from .levers import JointRows, lever_rows, support_columns
+from .levers import JointRows, lever_rows
 
 __all__ = ["Contact", "FrameDynamics", "RobotModel"]
 
@@ -376,9 +376,9 @@ class RobotModel:
         return int(f.parentJoint), np.array(f.placement.translation, dtype=float)
 
     def _support(self, joint: int) -> np.ndarray:
-        """The velocity columns of ``joint`` and of the joints supporting it."""
-        m = self.model
-        return support_columns(list(m.parents), [jm.idx_v for jm in m.joints], [jm.nv for jm in m.joints], joint)
+        """The velocity columns (ascending) of ``joint`` and of the joints supporting it (Pinocchio's ``supports``)."""
+        joints = [self.model.joints[j] for j in self.model.supports[joint] if j > 0]
+        return np.array([c for jm in joints for c in range(jm.idx_v, jm.idx_v + jm.nv)], dtype=np.intp)
 
     def _place_rows(self, J: np.ndarray, d: np.ndarray, key: tuple[str, ...], frames: list[int], F: int,
                     rows: Mapping[str, tuple[JointRows, int]]) -> None:
