@@ -36,12 +36,23 @@ class Sink(Protocol):
     def abort(self) -> None: ...
 
 
+#: Rows per Parquet row group: batches are gathered to this many rows before a row group is written. The writer
+#: keeps ~0.87 kB of metadata per column and row group until it closes (measured with pyarrow 26: 113 kB per row
+#: group of the biped's 131 columns, with or without statistics and dictionaries), so a row group per 2048-frame
+#: batch grew a replay by ~17 MB per 10 minutes of log (100 MB an hour); the rows held cost ~1 kB per frame
+#: (~17 MB), the same for any log length.
+ROW_GROUP_ROWS = 16384
+
+
 class ParquetTableSink:
-    """The per-frame table (:mod:`.columns`) streamed to a zstd Parquet file, batch by batch."""
+    """The per-frame table (:mod:`.columns`) streamed to a zstd Parquet file, in row groups of
+    :data:`ROW_GROUP_ROWS` rows."""
 
     def __init__(self, ctx: ReplayContext, path: Path) -> None:
         self.ctx, self.path, self.part = ctx, path, part_path(path)
         self._writer: Any = None
+        self._held: list[Any] = []  # Arrow tables not yet written
+        self._held_rows = 0
 
     def add(self, batch: FrameBatch, result: FrameResult) -> None:
         import pyarrow as pa
@@ -49,13 +60,27 @@ class ParquetTableSink:
 
         rows = pa.Table.from_pandas(table(self.ctx.log.joint_names, self.ctx.feet, batch, result, self.ctx.moment_feet),
                                     preserve_index=False)
-        with writing(self.path):
-            if self._writer is None:
+        if self._writer is None:  # at the first batch: an unwritable path fails before the replay goes on
+            with writing(self.path):
                 self.part.parent.mkdir(parents=True, exist_ok=True)
                 self._writer = pq.ParquetWriter(self.part, rows.schema, compression="zstd")
-            self._writer.write_table(rows)
+        self._held.append(rows)
+        self._held_rows += rows.num_rows
+        if self._held_rows >= ROW_GROUP_ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        import pyarrow as pa
+
+        if not self._held:
+            return
+        rows = pa.concat_tables(self._held)
+        self._held, self._held_rows = [], 0
+        with writing(self.path):
+            self._writer.write_table(rows, row_group_size=rows.num_rows)
 
     def close(self, end: ReplayEnd, summary: dict[str, Any]) -> None:
+        self._flush()
         if self._writer is not None:
             with writing(self.path):
                 self._writer.close()
@@ -63,6 +88,7 @@ class ParquetTableSink:
             publish(self.part, self.path)
 
     def abort(self) -> None:
+        self._held, self._held_rows = [], 0
         if self._writer is not None:
             try:
                 self._writer.close()

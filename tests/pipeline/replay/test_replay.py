@@ -92,6 +92,25 @@ def test_batch_size_does_not_change_the_table(logs):
     assert (a["jump_class"].to_numpy() == b["jump_class"].to_numpy()).all()
 
 
+def test_table_file_gathers_batches_into_row_groups(logs, tmp_path, monkeypatch):
+    """The Parquet table holds batches of 37 frames in row groups of at least ROW_GROUP_ROWS rows (the writer's
+    metadata grows by row group, not by frame), and the file reads back as the replayed batches' table."""
+    import pyarrow.parquet as pq
+
+    from pipeline.replay import sinks
+
+    log = logs[("biped_stepping", "pdff")]
+    monkeypatch.setattr(sinks, "ROW_GROUP_ROWS", 300)
+    out = tmp_path / "t.parquet"
+    run_replay(log, ReplayConfig(batch_frames=37), table=out)
+    meta = pq.ParquetFile(out).metadata
+    sizes = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
+    assert sizes == [333, 333, 333, 2]  # 9 batches of 37 each, the rest at the close
+    expected = pd.concat([b.table for b in replay_frames(open_log(log), ReplayConfig(batch_frames=37))],
+                         ignore_index=True)
+    pd.testing.assert_frame_equal(pd.read_parquet(out), expected)
+
+
 def test_contact_switches_are_the_only_torque_jumps(logs):
     """Stepping: the lift-off is classified as a contact switch; nothing is unexplained; P and tau are
     continuous between frames with the same contacts."""
