@@ -15,7 +15,9 @@
 5. log I/O: writing and reading a synthetic biped-sized log (:func:`benchmark_logio`), and gathering one
    channel's payloads from a decompressed chunk by scanning record heads vs the ``mcap`` library's
    ``breakup_chunk`` (:func:`benchmark_gather`): the measured reasons behind the hand-written parts of
-   :mod:`pipeline.io`.
+   :mod:`pipeline.io`;
+6. threads (:func:`benchmark_threads`): the same work in two threads vs twice in turn, for the Pinocchio pass a
+   frame needs and for numpy's batched LAPACK: whether a thread per core could share one replay's work.
 """
 
 from __future__ import annotations
@@ -406,6 +408,45 @@ def benchmark_gather(path: Path, repeats: int = 3) -> dict[str, float]:
             "ratio": t_lib / t_ours}
 
 
+def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, seed: int = 0) -> dict[str, float]:
+    """The same work twice in turn vs in two threads at once (best of ``repeats``): ``computeAllTerms`` over
+    ``frames`` states of the biped, and numpy's batched complete QR of as many ``22 x 24`` matrices. A ratio near 2
+    means the call releases the GIL (threads can use both cores), near 1 (or below) that it holds it."""
+    import threading
+
+    import pinocchio as pin
+
+    robot = spec.model()
+    model = robot.model
+    rng = np.random.default_rng(seed)
+    q = np.tile(robot.neutral(), (frames, 1))
+    q[:, 7:] = robot.joint_vector(spec.nominal_q) + rng.uniform(-0.2, 0.2, (frames, robot.n_joints))
+    v = rng.normal(size=(frames, robot.nv))
+    A = rng.standard_normal((frames, robot.nv, 24))
+
+    def pinocchio_pass() -> None:
+        data = model.createData()
+        for i in range(frames):
+            pin.computeAllTerms(model, data, q[i], v[i])
+
+    def lapack() -> None:
+        np.linalg.qr(A, mode="complete")
+
+    out: dict[str, float] = {}
+    for name, fn in (("computeAllTerms", pinocchio_pass), ("numpy batched QR", lapack)):
+        in_turn = _best_of(lambda fn=fn: (fn(), fn()), repeats)
+
+        def two_threads(fn: Callable[[], None] = fn) -> None:
+            threads = [threading.Thread(target=fn) for _ in range(2)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+
+        out[name] = in_turn / _best_of(two_threads, repeats)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pipeline.bench", description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=2000)
@@ -424,6 +465,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  speed-up       {r['id_speedup']:10.1f} x   (max |batched - loop| = {diff:.1e} N m)")
     print(f"  model eval     {r['model_eval_fps']:10.0f} frames/s  (Pinocchio M, h, J_C, Jdot_C v; per-frame calls)")
     results: dict[str, Any] = {"inverse_dynamics": r}
+    th = benchmark_threads(spec, frames=args.frames)
+    results["threads"] = th
+    print("two threads vs twice in turn (~2x: the call releases the GIL; ~1x: it holds it):")
+    for name, ratio in th.items():
+        print(f"  {name:<16}{ratio:8.2f} x")
     io_speed = benchmark_logio()
     results["logio"] = io_speed
     print(f"log I/O, {io_speed['n_frames']:.0f} synthetic biped frames ({io_speed['messages_per_frame']:.0f} messages "
