@@ -434,7 +434,10 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
 
     out: dict[str, float] = {}
     for name, fn in (("computeAllTerms", pinocchio_pass), ("numpy batched QR", lapack)):
-        in_turn = _best_of(lambda fn=fn: (fn(), fn()), repeats)
+        def in_turn(fn: Callable[[], None] = fn) -> None:
+            fn()
+            fn()
+
 
         def two_threads(fn: Callable[[], None] = fn) -> None:
             threads = [threading.Thread(target=fn) for _ in range(2)]
@@ -443,7 +446,7 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
             for t in threads:
                 t.join()
 
-        out[name] = in_turn / _best_of(two_threads, repeats)
+        out[name] = _best_of(in_turn, repeats) / _best_of(two_threads, repeats)
     return out
 
 
