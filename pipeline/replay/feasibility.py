@@ -15,6 +15,7 @@ Also the ``feasible`` estimator's projection (:func:`project_estimate`), which u
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -172,6 +173,19 @@ def check_values(ctx: ReplayContext, f: Feasibility, key: str) -> tuple[np.ndarr
     return f.margins[(check, src)], f.where[(check, src)], ctx.feet, False
 
 
+def _worse_than(run: np.ndarray, worst: float, larger: bool) -> int | None:
+    """The first index of ``run``'s worst value if it is strictly worse than ``worst`` (larger when ``larger``,
+    else smaller), else None: what updating the worst frame by frame gives (a NaN is never worse, nor is anything
+    than a NaN)."""
+    if not run.size or math.isnan(worst):
+        return None
+    finite = ~np.isnan(run)
+    if not finite.any():
+        return None
+    i = int(np.nanargmax(run) if larger else np.nanargmin(run))
+    return i if (run[i] > worst if larger else run[i] < worst) else None
+
+
 @dataclass
 class _Open:
     start_ns: int
@@ -191,22 +205,30 @@ class FeasibilityEpisodes:
         self.frames: dict[str, int] = {}
 
     def add(self, t_ns: np.ndarray, f: Feasibility) -> None:
+        """The batch's violations: per check, its runs of violating frames (no loop over frames), each extending
+        the episode open since the batch before or opening one; a run that ends inside the batch closes it."""
         for key, bad in f.violated.items():
+            bad = np.asarray(bad, dtype=bool)
             self.frames[key] = self.frames.get(key, 0) + int(bad.sum())
             if not bad.any() and key not in self.open:
                 continue
             values, index, names, larger = check_values(self.ctx, f, key)
-            for i in range(len(t_ns)):
+            F = len(t_ns)
+            if F and not bad[0] and key in self.open:
+                self._close(key)
+            edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+            for s, e in zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True):
                 ep = self.open.get(key)
-                if bad[i]:
-                    val, name = float(values[i]), names[int(index[i])]
-                    if ep is None:
-                        self.open[key] = _Open(int(t_ns[i]), int(t_ns[i]), 1, val, name)
-                    else:
-                        ep.end_ns, ep.frames = int(t_ns[i]), ep.frames + 1
-                        if (val > ep.worst) if larger else (val < ep.worst):
-                            ep.worst, ep.where = val, name
-                elif ep is not None:
+                if ep is None:  # a new episode: the run's first frame is its worst so far
+                    ep = self.open[key] = _Open(int(t_ns[s]), int(t_ns[s]), 1, float(values[s]), names[int(index[s])])
+                    s0 = s + 1
+                else:
+                    s0 = s
+                ep.end_ns, ep.frames = int(t_ns[e - 1]), ep.frames + (e - s0)
+                best = _worse_than(values[s0:e], ep.worst, larger)
+                if best is not None:
+                    ep.worst, ep.where = float(values[s0 + best]), names[int(index[s0 + best])]
+                if e < F:
                     self._close(key)
 
     def _close(self, key: str) -> None:
