@@ -13,7 +13,7 @@ OUT    := out
 help:
 	@echo "make demo    - install, record the biped logs (kept if present), replay them: out/<log>.{parquet,json,rrd,results.mcap}; says what to open"
 	@echo "make test    - run the test suite (what CI runs), 2 workers"
-	@echo "make test-fast - the suite without the tests marked slow (under a minute)"
+	@echo "make test-fast - the suite without the tests marked slow (about a minute)"
 	@echo "make fuzz    - the log fuzzer with FUZZ_EXAMPLES (default 2000) mutated logs instead of make test's 50"
 	@echo "make lint    - ruff on all code, mypy on pipeline/"
 	@echo "make record  - record every scenario and controller to logs/<scenario>_<controller>.mcap (kept if present)"
