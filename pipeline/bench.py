@@ -412,8 +412,6 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
     """The same work twice in turn vs in two threads at once (best of ``repeats``): ``computeAllTerms`` over
     ``frames`` states of the biped, and numpy's batched complete QR of as many ``22 x 24`` matrices. A ratio near 2
     means the call releases the GIL (threads can use both cores), near 1 (or below) that it holds it."""
-    import threading
-
     import pinocchio as pin
 
     robot = spec.model()
@@ -432,22 +430,26 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
     def lapack() -> None:
         np.linalg.qr(A, mode="complete")
 
-    out: dict[str, float] = {}
-    for name, fn in (("computeAllTerms", pinocchio_pass), ("numpy batched QR", lapack)):
-        def in_turn(fn: Callable[[], None] = fn) -> None:
-            fn()
-            fn()
+    return {name: _thread_ratio(fn, repeats) for name, fn in (("computeAllTerms", pinocchio_pass),
+                                                               ("numpy batched QR", lapack))}
 
 
-        def two_threads(fn: Callable[[], None] = fn) -> None:
-            threads = [threading.Thread(target=fn) for _ in range(2)]
-            for t in threads:
-                t.start()
-            for t in threads:
-                t.join()
+def _thread_ratio(fn: Callable[[], None], repeats: int) -> float:
+    """Best time of ``fn`` twice in turn over the best of ``fn`` in two threads at once."""
+    import threading
 
-        out[name] = _best_of(in_turn, repeats) / _best_of(two_threads, repeats)
-    return out
+    def two_threads() -> None:
+        threads = [threading.Thread(target=fn) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+
+    def in_turn() -> None:
+        fn()
+        fn()
+
+    return _best_of(in_turn, repeats) / _best_of(two_threads, repeats)
 
 
 def main(argv: list[str] | None = None) -> int:

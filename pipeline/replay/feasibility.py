@@ -15,7 +15,6 @@ Also the ``feasible`` estimator's projection (:func:`project_estimate`), which u
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -177,10 +176,7 @@ def _worse_than(run: np.ndarray, worst: float, larger: bool) -> int | None:
     """The first index of ``run``'s worst value if it is strictly worse than ``worst`` (larger when ``larger``,
     else smaller), else None: what updating the worst frame by frame gives (a NaN is never worse, nor is anything
     than a NaN)."""
-    if not run.size or math.isnan(worst):
-        return None
-    finite = ~np.isnan(run)
-    if not finite.any():
+    if not run.size or np.isnan(run).all():
         return None
     i = int(np.nanargmax(run) if larger else np.nanargmin(run))
     return i if (run[i] > worst if larger else run[i] < worst) else None
