@@ -22,16 +22,17 @@ help:
 	@echo "make bench   - speed ratios measured in one run (inverse_dynamics batched vs loop, log I/O, recording cost)"
 	@echo "make evaluate  - record (or reuse) the full-length logs, replay them: out/evaluation/results.{json,md} + figures"
 	@echo "make notebooks - execute notebooks/*.ipynb headless against out/evaluation (copies with outputs in out/evaluation/notebooks)"
-	@echo "make clean   - remove .venv and out/ (logs/ stays)"
+	@echo "make clean   - remove .venv, out/ and the built kernels (logs/ stays)"
 
-$(STAMP): pyproject.toml
+# the compiled kernels (pipeline/dynamics/_kernels.c) are built by the install: a changed source reinstalls
+$(STAMP): pyproject.toml pipeline/dynamics/_kernels.c
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@# uv (pinned) installs the same pinned versions as pip in ~25 s instead of ~70-100 s (the README's Commands),
 	@# compiling the bytecode as pip does (else every test worker and subprocess compiles it at its first import);
 	@# pip is the fallback wherever uv cannot be installed or fails
 	$(PY) -m pip install --quiet uv==$(UV_VERSION) && \
-		$(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -e ".[dev,ray]" \
+		$(VENV)/bin/uv pip install --quiet --compile-bytecode --reinstall-package fbid --python $(PY) -e ".[dev,ray]" \
 		|| { $(PY) -m pip install --quiet --upgrade pip && $(PY) -m pip install --quiet -e ".[dev,ray]"; }
 	touch $(STAMP)
 
@@ -98,4 +99,4 @@ notebooks: $(STAMP)
 	$(PY) -m sims.evaluation --notebooks-only --logs $(LOGS) --out $(OUT)/evaluation
 
 clean:
-	rm -rf $(VENV) $(OUT)
+	rm -rf $(VENV) $(OUT) build pipeline/dynamics/_kernels.*.so

@@ -17,7 +17,8 @@
    ``breakup_chunk`` (:func:`benchmark_gather`): the measured reasons behind the hand-written parts of
    :mod:`pipeline.io`;
 6. threads (:func:`benchmark_threads`): the same work in two threads vs twice in turn, for the Pinocchio pass a
-   frame needs and for numpy's batched LAPACK: whether a thread per core could share one replay's work.
+   frame needs, numpy's batched LAPACK and a compiled kernel: whether a thread per core could share one replay's work;
+7. the compiled kernels (:func:`benchmark_kernels`) against the numpy code they replaced.
 """
 
 from __future__ import annotations
@@ -53,8 +54,10 @@ def _best_of(fn: Callable[[], object], repeats: int) -> float:
     return float(best)
 
 
-def benchmark_inverse_dynamics(spec: RobotSpec, frames: int = 2000, repeats: int = 3, seed: int = 0) -> dict[str, Any]:
-    """Frames/s of eq 15-17: batched, per-frame loop, and Pinocchio model evaluation."""
+def _double_support_states(spec: RobotSpec, frames: int, seed: int) -> tuple[Any, list[str], np.ndarray, np.ndarray,
+                                                                         np.random.Generator]:
+    """The biped on its 8 sole points: ``(model, contact names, q (F, nq), v (F, nv), rng)``, joints spread about
+    the nominal pose."""
     model = spec.model()
     names = spec.stance_contacts(list(spec.feet), "point")
     rng = np.random.default_rng(seed)
@@ -62,6 +65,12 @@ def benchmark_inverse_dynamics(spec: RobotSpec, frames: int = 2000, repeats: int
     q[:, 2] = spec.nominal_base_height_m
     q[:, 7:] = model.joint_vector(spec.nominal_q) + rng.uniform(-0.2, 0.2, (frames, model.n_joints))
     v = rng.normal(size=(frames, model.nv))
+    return model, names, q, v, rng
+
+
+def benchmark_inverse_dynamics(spec: RobotSpec, frames: int = 2000, repeats: int = 3, seed: int = 0) -> dict[str, Any]:
+    """Frames/s of eq 15-17: batched, per-frame loop, and Pinocchio model evaluation."""
+    model, names, q, v, rng = _double_support_states(spec, frames, seed)
     fd = model.batch_dynamics(q, v, names)
     qdd = rng.normal(size=(frames, model.nv))
 
@@ -87,6 +96,35 @@ def benchmark_inverse_dynamics(spec: RobotSpec, frames: int = 2000, repeats: int
         "model_eval_fps": frames / t_model,
         "max_abs_diff_batched_vs_loop_Nm": float(np.max(np.abs(batched - single))),
     }
+
+
+def benchmark_kernels(spec: RobotSpec, frames: int = 2000, repeats: int = 3,
+                      seed: int = 0) -> dict[str, dict[str, float]]:
+    """Each compiled kernel (:mod:`pipeline.dynamics.kernels`) against the numpy code it replaced, us per frame (best of
+    ``repeats``), on the biped's double-support ``J_C`` (24 x 22, rank 12): a group's factorization and its projector
+    over a batch (the replay), and one frame's pivoted QR against the SVD it replaced (the controller's calls)."""
+    from .dynamics import kernels
+    from .dynamics.grouped import _pivot_columns
+
+    model, names, q, v, _ = _double_support_states(spec, frames, seed)
+    J = model.batch_dynamics(q, v, names).J_c
+    JT = np.ascontiguousarray(np.swapaxes(J, -1, -2))
+    k = 12
+    sel = _pivot_columns(JT[0], k)
+    N = np.ascontiguousarray(kernels.group_qr(JT, sel)[0][:, :, k:])
+    one = J[: min(frames, 500)]
+    out: dict[str, dict[str, float]] = {}
+
+    def pair(name: str, ours: Callable[[], object], ref: Callable[[], object], count: int) -> None:
+        t_ours, t_ref = _best_of(ours, repeats), _best_of(ref, repeats)
+        out[name] = {"kernel_us": 1e6 * t_ours / count, "numpy_us": 1e6 * t_ref / count, "ratio": t_ref / t_ours}
+
+    pair("group factorization", lambda: kernels.group_qr(JT, sel), lambda: kernels.reference_group_qr(JT, sel), frames)
+    pair("group projector", lambda: kernels.null_projector(N), lambda: kernels.reference_null_projector(N), frames)
+    pair("one frame: pivoted QR / SVD", lambda: [kernels.contact_qr(one[i : i + 1], DEFAULT_RANK_RTOL)
+                                                 for i in range(one.shape[0])],
+         lambda: [np.linalg.svd(one[i]) for i in range(one.shape[0])], one.shape[0])
+    return out
 
 
 def _naive_replay(path: Path, max_frames: int) -> tuple[int, float]:
@@ -430,8 +468,15 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
     def lapack() -> None:
         np.linalg.qr(A, mode="complete")
 
+    def compiled() -> None:
+        kernels.group_qr(A, sel)
+
+    from .dynamics import kernels
+
+    sel = np.arange(12)
     return {name: _thread_ratio(fn, repeats) for name, fn in (("computeAllTerms", pinocchio_pass),
-                                                               ("numpy batched QR", lapack))}
+                                                               ("numpy batched QR", lapack),
+                                                               ("compiled group QR", compiled))}
 
 
 def _thread_ratio(fn: Callable[[], None], repeats: int) -> float:
@@ -470,6 +515,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  speed-up       {r['id_speedup']:10.1f} x   (max |batched - loop| = {diff:.1e} N m)")
     print(f"  model eval     {r['model_eval_fps']:10.0f} frames/s  (Pinocchio M, h, J_C, Jdot_C v; per-frame calls)")
     results: dict[str, Any] = {"inverse_dynamics": r}
+    kb = benchmark_kernels(spec, frames=args.frames)
+    results["kernels"] = kb
+    print("compiled kernels vs the numpy code they replaced (biped, 24 x 22 J_C of rank 12; us per frame):")
+    for name, row in kb.items():
+        print(f"  {name:<30}{row['kernel_us']:8.1f} vs {row['numpy_us']:6.1f}  ({row['ratio']:.1f} x)")
     th = benchmark_threads(spec, frames=args.frames)
     results["threads"] = th
     print("two threads vs twice in turn (~2x: the call releases the GIL; ~1x: it holds it):")

@@ -24,6 +24,19 @@ from pipeline import LogHeader, RobotModel, RobotSpec
 DT_NS = 2_000_000  # 500 Hz control
 
 
+#: every stance the paper uses: robot, feet, contact mode (biped single and double support, as 6-D foot frames and
+#: as sole-corner points; the quadruped with 2, 3 and 4 feet)
+STANCES = {
+    "biped_single_6d": ("biped", ["l_foot"], "6d"),
+    "biped_single_points": ("biped", ["l_foot"], "point"),
+    "biped_double_6d": ("biped", ["l_foot", "r_foot"], "6d"),
+    "biped_double_points": ("biped", ["l_foot", "r_foot"], "point"),
+    "quadruped_2_feet": ("quadruped", ["fl_foot", "hr_foot"], "point"),
+    "quadruped_3_feet": ("quadruped", ["fl_foot", "fr_foot", "hl_foot"], "point"),
+    "quadruped_4_feet": ("quadruped", ["fl_foot", "fr_foot", "hl_foot", "hr_foot"], "point"),
+}
+
+
 def log_header(spec: RobotSpec | None = None, *, contacts: Sequence[str] | None = None, truth: Sequence[str] = (),
                scenario: str = "synthetic", controller: str = "pdff", seed: int = 0, control_dt_ns: int = DT_NS,
                sim_dt_ns: int = DT_NS // 2, parameters: Mapping[str, Any] | None = None,

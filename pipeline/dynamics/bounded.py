@@ -33,7 +33,7 @@ import numpy as np
 import proxsuite
 
 from ..errors import InputError
-from .decomposition import InverseDynamicsResult, inverse_dynamics
+from .decomposition import InverseDynamicsResult, frame_subspaces, inverse_dynamics
 from .svd import DEFAULT_RANK_RTOL
 
 __all__ = ["BOUND_TOL", "STATUSES", "BoundedResult", "ForceLimits", "bounded_inverse_dynamics", "point_cone_rows",
@@ -130,15 +130,9 @@ def bounded_inverse_dynamics(
     if _within(res.tau, lo, hi) and viol <= BOUND_TOL:
         return BoundedResult(res.tau, res.contact_forces, "eq15", res, 0.0, max(viol, 0.0))
 
-    nv = M.shape[0]
     b = M @ qdd_des + h
-    if J_c.shape[0]:
-        U, s, Vt = np.linalg.svd(J_c, full_matrices=True)
-        k = int(np.count_nonzero(s > rtol * s[0])) if s[0] > 0 else 0
-    else:
-        U, s, Vt, k = np.zeros((0, 0)), np.zeros(0), np.eye(nv), 0
-    A, b_u = Vt[k:, 6:], Vt[k:] @ b  # the unconstrained equations A tau = b_u
-    L = U[:, :k] / s[:k] if k else np.zeros((J_c.shape[0], 0))  # lambda(tau) = L Vt_k (b - S^T tau)
+    k, Vt, L, _ = frame_subspaces(np.asarray(J_c, dtype=float), rtol)  # the decomposition eq 15 used
+    A, b_u = Vt[k:, 6:], Vt[k:] @ b  # the unconstrained equations A tau = b_u; lambda(tau) = L Vt_k (b - S^T tau)
     lam_b, G = L @ (Vt[:k] @ b), L @ Vt[:k, 6:]
     w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
     H = np.diag(1.0 / w)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .grouped import ContactFactorization, _FastGroup
 from .svd import DEFAULT_RANK_RTOL, ContactDecomposition, _check_J, contact_decomposition
 
@@ -130,7 +131,7 @@ def _certify_pattern(
     """
     k, mg = g.k, g.rows.size
     C = g.C[sub]
-    Qk, Rk = np.linalg.qr(C[:, :, kept])  # (G, k, k)
+    Qk, Rk = kernels.qr(C[:, :, kept])  # (G, k, k), numpy's Householder QR (compiled)
     d = np.diagonal(Rk, axis1=-2, axis2=-1)  # signed Gram-Schmidt residuals of the kept columns
     Qk = Qk * np.where(d < 0, -1.0, 1.0)[:, None, :]
     ok = np.all(np.abs(d) > (1.0 + _GS_MARGIN) * thr[:, None], axis=-1)

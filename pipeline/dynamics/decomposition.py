@@ -38,7 +38,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .grouped import ContactFactorization, _factorization_forces, _group_projector, factorize_contacts
+from . import kernels
+from .grouped import (
+    _NORMAL_SIGMA_MIN,
+    ContactFactorization,
+    _factorization_forces,
+    _group_projector,
+    factorize_contacts,
+    frame_basis,
+)
 from .svd import (
     DEFAULT_RANK_RTOL,
     ContactDecomposition,
@@ -90,35 +98,56 @@ def contact_forces(
 
 
 # ---------------------------------------------------------------------------- one frame
+def frame_subspaces(J: np.ndarray, rtol: float) -> tuple[int, np.ndarray, np.ndarray, bool]:
+    """One ``J_C (m, nv)``'s ``(k, Q^T, L, certified)``: ``Q^T``'s first ``k`` rows span range(``J_C^T``), and
+    ``lambda = L (S_c Q^T r)`` is the minimum-norm force of ``J_C^T lambda = Q_c Q_c^T r``. From the certified
+    compiled QR (:func:`.grouped.frame_basis`, ``certified``), else from the SVD ``J_C = U diag(s) V^T`` (``Q = V``,
+    ``L = U_k diag(1 / s_k)``)."""
+    m, nv = J.shape
+    fb = frame_basis(J, rtol)
+    if fb is not None:
+        return fb.k, fb.QT, fb.L, True
+    if not m:
+        return 0, np.eye(nv), np.zeros((0, 0)), False
+    U, s, Vt = np.linalg.svd(J, full_matrices=True)
+    k = int(np.count_nonzero(s > rtol * s[0])) if s[0] > 0 else 0
+    return k, Vt, U[:, :k] / s[:k], False
+
+
 def _inverse_dynamics_one(
     M: np.ndarray, h: np.ndarray, J: np.ndarray, qdd: np.ndarray, sw: np.ndarray | None, rtol: float
 ) -> InverseDynamicsResult:
     """The same algorithm as the batched path for a single frame, with exact sizes (no masks).
 
-    A controller calls this every 2 ms: fewer numpy calls than the masked batch code matter here.
+    A controller calls this every 2 ms: fewer numpy calls than the masked batch code matter here. ``J_C`` is
+    decomposed by the certified compiled QR where it can be (:func:`frame_subspaces`), and the unweighted projector
+    comes from the normal equations where they are well conditioned (as in the grouped path).
     """
     nv = M.shape[0]
     n = nv - 6
-    m = J.shape[0]
     n_rows = int(np.count_nonzero((J != 0.0).any(axis=1)))
-    if m:
-        U, s, Vt = np.linalg.svd(J, full_matrices=True)
-        k = int(np.count_nonzero(s > rtol * s[0])) if s[0] > 0 else 0
-    else:
-        U, s, Vt = np.zeros((0, 0)), np.zeros(0), np.eye(nv)
-        k = 0
+    k, Vt, L, certified = frame_subspaces(J, rtol)
     b = M @ qdd + h
     Vu = Vt[k:]  # S_u Q^T, (nv - k, nv)
     r_u = nv - k
-    if r_u:
+    P = None
+    if r_u and certified and sw is None and r_u <= n:
+        mu, Pn = kernels.null_projector(Vu.T[None])  # the singular values of A are sqrt(1 - mu^2) and 1
+        sig = np.sqrt(np.maximum((1.0 - mu[0]) * (1.0 + mu[0]), 0.0))[::-1]
+        if sig[-1] >= _NORMAL_SIGMA_MIN:
+            P = Pn[0]
+            sa = np.concatenate([np.ones(r_u - sig.size), sig])
+    if r_u and P is None:
         Aw = Vu[:, 6:] if sw is None else Vu[:, 6:] * sw  # A = S_u Q^T S^T (weighted), (nv - k, n)
         Ua, sa, Vta = np.linalg.svd(Aw, full_matrices=False)
         keep = sa > rtol * max(float(sa[0]), np.finfo(float).tiny)
-        rank_A = int(np.count_nonzero(keep))
         Awp = (Vta[keep].T / sa[keep]) @ Ua[:, keep].T  # (n, nv - k)
         if sw is not None:
             Awp = Awp * sw[:, None]
         P = Awp @ Vu
+    if r_u:
+        assert P is not None
+        rank_A = int(np.count_nonzero(sa > rtol * max(float(sa[0]), np.finfo(float).tiny)))
         r_exp = min(r_u, n)
         s_lo = float(sa[r_exp - 1])
         cond = float(sa[0]) / s_lo if (rank_A >= r_exp and s_lo > 0) else np.inf
@@ -128,7 +157,7 @@ def _inverse_dynamics_one(
     r = b.copy()
     r[6:] -= tau
     c = Vt[:k] @ r
-    lam = U[:, :k] @ (c / s[:k]) if m else np.zeros(0)
+    lam = L @ c
     fc = Vt[:k].T @ c
     ru = Vu @ r
     residual = math.sqrt(ru.dot(ru))  # np.linalg.norm's own formula for a vector, without its overhead

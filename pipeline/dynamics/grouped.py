@@ -8,13 +8,16 @@ certificate take the SVD.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from . import kernels
 from .svd import DEFAULT_RANK_RTOL, ContactDecomposition, _check_J, contact_decomposition, svd_contact_forces
 
-__all__ = ["ContactFactorization", "contact_singular_values", "factorize_contacts"]
+__all__ = ["ContactFactorization", "FrameBasis", "contact_singular_values", "factorize_contacts", "frame_basis"]
 
 
 @dataclass(frozen=True)
@@ -116,36 +119,76 @@ def _fast_group(J: np.ndarray, idx: np.ndarray, rows: np.ndarray, rtol: float) -
     if k == 0 or k >= nv:
         return None
     sel = np.arange(mg) if k == mg else _pivot_columns(JT[0], k)
-    Qf, _ = np.linalg.qr(JT[:, :, sel], mode="complete")  # (G, nv, nv)
-    B = Qf[:, :, :k]
-    C = np.swapaxes(B, -1, -2) @ JT  # (G, k, m_g)
-    E = JT - B @ C  # residual of every column against the k directions
-    if k == mg:  # independent rows: C is square (triangular), C^+ = C^-1; take Q_C = I, R_C = C^T
-        Qc, Rc = None, np.swapaxes(C, -1, -2)
-    else:
-        Qc, Rc = np.linalg.qr(np.swapaxes(C, -1, -2), mode="reduced")  # (G, m_g, k), (G, k, k)
-    singular = np.any(np.diagonal(Rc, axis1=-2, axis2=-1) == 0, axis=-1) | ~np.isfinite(np.sum(Rc, axis=(-2, -1)))
-    if np.any(singular):
-        Rc = Rc.copy()
-        Rc[singular] = np.eye(k)
-    Rc_inv = np.linalg.inv(Rc)
-    e2 = np.sum(E * E, axis=1)  # (G, m_g)
+    # one compiled pass per frame (kernels.group_qr; kernels.reference_group_qr is the numpy reference): numpy's
+    # Householder Q of the picked columns, C = B^T J_C^T, E's column norms, C^T = Q_C R_C, R_C^-1 and C^+
+    Qf, C, e2, Rc, Rc_inv, C_pinv = kernels.group_qr(JT, sel)
+    singular = ~np.isfinite(np.sum(Rc_inv, axis=(-2, -1)))
     e_f = np.sqrt(np.sum(e2, axis=-1))
     j_f = np.sqrt(np.sum(JT * JT, axis=(-2, -1)))
     s_min = 1.0 / np.sqrt(np.sum(Rc_inv * Rc_inv, axis=(-2, -1)))  # <= s_k(C)
-    good = ~singular
-    # range(B) = range(J_C^T - E): at rounding level, B spans range(J_C^T) as accurately as the SVD
-    # (angle <= ||E|| / s_k; an ill-conditioned pick shows here as a larger E)
-    good &= e_f <= _E_ROUNDING * np.finfo(float).eps * j_f
-    # rank: s_{k+1}(J) <= ||E||_F and s_k(J) >= s_min(C) - ||E||_F, against rtol * s_1(J)
-    good &= e_f < 0.5 * rtol * j_f / np.sqrt(min(mg, nv))
-    good &= s_min - e_f > 2.0 * rtol * j_f
+    good = ~singular & _certified(e_f, j_f, s_min, mg, nv, rtol)
     if not np.any(good):
         return None
-    C_pinv = np.swapaxes(Rc_inv, -1, -2) if Qc is None else Qc @ np.swapaxes(Rc_inv, -1, -2)  # C^+ = Q_C R_C^-T
     if not np.all(good):
         idx, Qf, C, C_pinv, JT, e2, Rc = idx[good], Qf[good], C[good], C_pinv[good], JT[good], e2[good], Rc[good]
     return _FastGroup(idx, rows, sel, Qf, C, C_pinv, JT, e2, Rc)
+
+
+def _certified(e_f: Any, j_f: Any, s_min: Any, m: int, nv: int, rtol: float) -> Any:
+    """The certificate of ``J_C^T = B C + E`` (see :class:`ContactFactorization`): ``E`` at rounding level and the
+    SVD's rank with a factor-2 margin on both sides of its threshold (arrays over frames, or one frame's floats)."""
+    # range(B) = range(J_C^T - E): at rounding level, B spans range(J_C^T) as accurately as the SVD
+    # (angle <= ||E|| / s_k; an ill-conditioned pick shows here as a larger E)
+    good = e_f <= _E_ROUNDING * _EPS * j_f
+    # rank: s_{k+1}(J) <= ||E||_F and s_k(J) >= s_min(C) - ||E||_F, against rtol * s_1(J)
+    good &= e_f < 0.5 * rtol * j_f / math.sqrt(min(m, nv))
+    good &= s_min - e_f > 2.0 * rtol * j_f
+    return good
+
+
+_EPS = float(np.finfo(float).eps)
+
+
+class FrameBasis(NamedTuple):
+    """One frame's certified rank-revealing QR of ``J_C (m, nv)`` (:func:`frame_basis`): ``Q^T`` (``nv x nv``, its
+    first ``k`` rows span range(``J_C^T``): ``S_c Q^T``, the others ``S_u Q^T``) and ``L (m, k)`` with ``lambda = L
+    S_c Q^T r`` the minimum-norm force of ``J_C^T lambda = Q_c Q_c^T r`` (``L = C^+``, ``J_C^T = Q_c C``)."""
+
+    k: int
+    QT: np.ndarray
+    L: np.ndarray
+
+
+def frame_basis(J_c: np.ndarray, rtol: float = DEFAULT_RANK_RTOL) -> FrameBasis | None:
+    """The rank-revealing decomposition of one ``J_C (m, nv)`` in one compiled call (``kernels.contact_qr``:
+    Householder QR with column pivoting on ``J_C^T``) instead of its SVD, with the certificate of the grouped
+    path (``E`` at rounding level, the SVD's rank with a factor-2 margin): the same ``k``, and a basis whose
+    ``P``, ``tau`` and ``lambda`` are the SVD's to rounding. None where it is not certified (near-threshold ranks,
+    no rows, ``k = nv``): take the SVD."""
+    J = np.asarray(J_c, dtype=float)
+    m, nv = J.shape
+    if m == 0:
+        return None
+    key = (J.shape, J.tobytes(), rtol)
+    last = _LAST_FRAME_BASIS
+    if last and last[0] == key:  # a controller asks twice a frame (qdd_d's solve, then eq 15 on the same J_C)
+        return last[1]
+    k_, _, Q, _, e2, s_min, C_pinv = kernels.contact_qr(J[None], rtol)
+    k = int(k_[0])
+    out = None
+    Jr = J.ravel()
+    if 0 < k < nv and _certified(math.sqrt(float(e2[0].sum())), math.sqrt(float(Jr @ Jr)), float(s_min[0]), m, nv,
+                                 rtol):
+        QT, L = Q[0].T, C_pinv[0, :, :k]
+        QT.flags.writeable = False  # shared with the next call on the same J_C
+        L.flags.writeable = False
+        out = FrameBasis(k, QT, L)
+    _LAST_FRAME_BASIS[:] = [key, out]
+    return out
+
+
+#: :func:`frame_basis`'s last ``(key, result)``: the same ``J_C`` and ``rtol`` give the same (read-only) result
+_LAST_FRAME_BASIS: list = []
 
 
 def factorize_contacts(J_c: np.ndarray, rtol: float = DEFAULT_RANK_RTOL) -> ContactFactorization:
@@ -217,28 +260,27 @@ def _group_projector(
         Aw = Aw * sw[:, None, :]
     r_exp = min(r_u, n)
     Awp = np.empty((G, n, r_u))
+    P = None
     if sw is None and r_u <= n:
         # [N_b; N_j] has orthonormal columns, so A A^T = N_j^T N_j = I - N_b^T N_b: the singular values of A
         # are sqrt(1 - mu^2) for the min(6, r) singular values mu of the 6-row N_b, and 1 for the others.
-        # Well conditioned (all >= _NORMAL_SIGMA_MIN), A^+ = N_j (N_j^T N_j)^-1 to rounding level.
-        mu = np.linalg.svd(N[:, :6, :], compute_uv=False)  # (G, min(6, r)) descending
+        # Well conditioned (all >= _NORMAL_SIGMA_MIN), A^+ = N_j (N_j^T N_j)^-1 to rounding level, and
+        # P = A^+ N^T; mu and P in one compiled pass (kernels.null_projector; numpy reference beside it)
+        mu, P = kernels.null_projector(N)  # (G, min(6, r)) descending, (G, n, nv)
         sig = np.sqrt(np.maximum((1.0 - mu) * (1.0 + mu), 0.0))[:, ::-1]  # ascending mu -> descending sigma
         sa = np.concatenate([np.ones((G, r_u - mu.shape[1])), sig], axis=1)
         easy = sa[:, -1] >= _NORMAL_SIGMA_MIN
-        if np.any(easy):
-            Nj = N[easy, 6:, :]
-            Awp[easy] = Nj @ np.linalg.inv(np.swapaxes(Nj, -1, -2) @ Nj)
         hard = np.flatnonzero(~easy)
     else:
         sa = np.empty((G, r_exp))
         hard = np.arange(G)
     if hard.size and r_u <= n:
-        Qa, Ra = np.linalg.qr(np.swapaxes(Aw[hard], -1, -2))  # (K, n, r), (K, r, r)
+        Qa, Ra = kernels.qr(np.swapaxes(Aw[hard], -1, -2))  # (K, n, r), (K, r, r); numpy's QR, compiled
         sh = np.linalg.svd(Ra, compute_uv=False)  # (K, r): the singular values of A D
         sa[hard] = sh
         full = np.all(sh > rtol * np.maximum(sh[:, :1], np.finfo(float).tiny), axis=-1) & np.isfinite(sh[:, 0])
         if np.any(full):
-            Awp[hard[full]] = Qa[full] @ np.swapaxes(np.linalg.inv(Ra[full]), -1, -2)
+            Awp[hard[full]] = Qa[full] @ np.swapaxes(kernels.upper_inverse(Ra[full]), -1, -2)
         svd_frames = hard[~full]
     else:
         svd_frames = hard
@@ -254,9 +296,13 @@ def _group_projector(
     s_lo = sa[:, r_exp - 1]
     ok = (rank_A >= r_exp) & (s_lo > 0)
     cond = np.where(ok, sa[:, 0] / np.where(ok, s_lo, 1.0), np.inf)
-    if sw is not None:
-        Awp = Awp * sw[:, :, None]
-    return Awp @ np.swapaxes(N, -1, -2), rank_A, cond
+    if P is None:
+        if sw is not None:
+            Awp = Awp * sw[:, :, None]
+        P = Awp @ np.swapaxes(N, -1, -2)
+    elif hard.size:  # the frames the normal equations do not serve (sw is None here)
+        P[hard] = Awp[hard] @ np.swapaxes(N[hard], -1, -2)
+    return P, rank_A, cond
 
 
 #: Gram-Schmidt keep/drop decisions are taken over from another frame's pattern only when every

@@ -34,7 +34,8 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from pipeline import BodyInertia, RobotProfile, RobotSpec, bounded_inverse_dynamics, inverse_dynamics
+from pipeline import DEFAULT_RANK_RTOL, BodyInertia, RobotProfile, RobotSpec, bounded_inverse_dynamics, inverse_dynamics
+from pipeline.dynamics.grouped import frame_basis
 from pipeline.errors import InputError
 
 from .gains import BalanceGains, Gains
@@ -280,21 +281,14 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _pinv_apply(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``A^+ b`` (``b``: a vector or columns): a Cholesky solve of ``A A^T`` when the rows are well independent,
-    else least squares.
-
-    ``np.linalg.lstsq`` (SVD, minimum norm) gives ``A^+ b`` at about a third of the cost of forming
-    ``np.linalg.pinv`` (measured 41 vs 106 us for the 24 x 22 two-feet point Jacobian).
-    """
-    G = A @ A.T
-    try:
-        L = np.linalg.cholesky(G)
-        dl = np.abs(np.diagonal(L))
-        if dl.min() > 1e-6 * dl.max():
-            return A.T @ np.linalg.solve(G, b)
-    except np.linalg.LinAlgError:
-        pass
-    return np.linalg.lstsq(A, b, rcond=1e-10)[0]
+    """``A^+ b`` (``b``: a vector or columns) with the rank that eq 15 takes (``np.linalg.lstsq``'s with ``rcond =
+    DEFAULT_RANK_RTOL``): from the certified rank-revealing QR of ``A^T = B C`` (:func:`pipeline.dynamics.grouped.
+    frame_basis`, one compiled call: ``A^+ = B (C^+)^T``; for ``A = J_C`` the same call eq 15 then reuses), else by
+    ``lstsq`` (an SVD, ~3x the cost for the 24 x 22 two-feet point Jacobian)."""
+    fb = frame_basis(A, DEFAULT_RANK_RTOL)
+    if fb is not None:
+        return fb.QT[: fb.k].T @ (fb.L.T @ b)
+    return np.linalg.lstsq(A, b, rcond=DEFAULT_RANK_RTOL)[0]
 
 
 def _foot_joints(spec: RobotSpec, model) -> dict[str, np.ndarray]:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import achievable_qdd, random_state
+from helpers import STANCES, achievable_qdd, random_state
 from references import kkt_forward, pinocchio_constraint_dynamics
 
 import pipeline
@@ -28,15 +28,6 @@ TOL_DYN = 1e-8
 # the same quantity computed by two algebraically equal paths (batched vs loop, basis changes)
 TOL_SAME = 1e-12
 
-STANCES = {
-    "biped_single_6d": ("biped", ["l_foot"], "6d"),
-    "biped_single_points": ("biped", ["l_foot"], "point"),
-    "biped_double_6d": ("biped", ["l_foot", "r_foot"], "6d"),
-    "biped_double_points": ("biped", ["l_foot", "r_foot"], "point"),
-    "quadruped_2_feet": ("quadruped", ["fl_foot", "hr_foot"], "point"),
-    "quadruped_3_feet": ("quadruped", ["fl_foot", "fr_foot", "hl_foot"], "point"),
-    "quadruped_4_feet": ("quadruped", ["fl_foot", "fr_foot", "hl_foot", "hr_foot"], "point"),
-}
 
 
 @pytest.fixture
