@@ -108,10 +108,9 @@ def benchmark_kernels(spec: RobotSpec, frames: int = 2000, repeats: int = 3,
 
     model, names, q, v, _ = _double_support_states(spec, frames, seed)
     J = model.batch_dynamics(q, v, names).J_c
-    JT = np.ascontiguousarray(np.swapaxes(J, -1, -2))
     k = 12
-    sel = _pivot_columns(JT[0], k)
-    N = np.ascontiguousarray(kernels.group_qr(JT, sel)[0][:, :, k:])
+    sel = _pivot_columns(J[0].T, k)
+    N = np.ascontiguousarray(kernels.group_qr(J, sel)[0][:, :, k:])
     one = J[: min(frames, 500)]
     out: dict[str, dict[str, float]] = {}
 
@@ -119,7 +118,7 @@ def benchmark_kernels(spec: RobotSpec, frames: int = 2000, repeats: int = 3,
         t_ours, t_ref = _best_of(ours, repeats), _best_of(ref, repeats)
         out[name] = {"kernel_us": 1e6 * t_ours / count, "numpy_us": 1e6 * t_ref / count, "ratio": t_ref / t_ours}
 
-    pair("group factorization", lambda: kernels.group_qr(JT, sel), lambda: kernels.reference_group_qr(JT, sel), frames)
+    pair("group factorization", lambda: kernels.group_qr(J, sel), lambda: kernels.reference_group_qr(J, sel), frames)
     pair("group projector", lambda: kernels.null_projector(N), lambda: kernels.reference_null_projector(N), frames)
     pair("one frame: pivoted QR / SVD", lambda: [kernels.contact_qr(one[i : i + 1], DEFAULT_RANK_RTOL)
                                                  for i in range(one.shape[0])],
@@ -459,6 +458,7 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
     q[:, 7:] = robot.joint_vector(spec.nominal_q) + rng.uniform(-0.2, 0.2, (frames, robot.n_joints))
     v = rng.normal(size=(frames, robot.nv))
     A = rng.standard_normal((frames, robot.nv, 24))
+    AT = np.ascontiguousarray(np.swapaxes(A, -1, -2))
 
     def pinocchio_pass() -> None:
         data = model.createData()
@@ -469,7 +469,7 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
         np.linalg.qr(A, mode="complete")
 
     def compiled() -> None:
-        kernels.group_qr(A, sel)
+        kernels.group_qr(AT, sel)
 
     from .dynamics import kernels
 

@@ -26,8 +26,8 @@
 
 /* C <- (I - tau v v^T) C for the rows x cols block C (row stride ldc) and v = (1, v[ldv], v[2 ldv], ...) (its
  * first entry taken as 1): w = C^T v, then C -= tau v w^T, both row by row (contiguous, vectorized). w: cols work. */
-static void reflect(double *C, Py_ssize_t ldc, Py_ssize_t rows, Py_ssize_t cols, const double *v, Py_ssize_t ldv,
-                    double tau, double *w) {
+static void reflect(double *restrict C, Py_ssize_t ldc, Py_ssize_t rows, Py_ssize_t cols, const double *restrict v, Py_ssize_t ldv,
+                    double tau, double *restrict w) {
     for (Py_ssize_t c = 0; c < cols; c++) w[c] = C[c];
     for (Py_ssize_t r = 1; r < rows; r++) {
         const double vr = v[r * ldv];
@@ -43,10 +43,16 @@ static void reflect(double *C, Py_ssize_t ldc, Py_ssize_t rows, Py_ssize_t cols,
     }
 }
 
+/* X (cols x rows) = A^T for A (rows x cols), both row-major: J_C (m x n) in, the J_C^T that is factored out. */
+static void transpose(const double *restrict A, Py_ssize_t rows, Py_ssize_t cols, double *restrict X) {
+    for (Py_ssize_t r = 0; r < rows; r++)
+        for (Py_ssize_t c = 0; c < cols; c++) X[c * rows + r] = A[r * cols + c];
+}
+
 /* One n x k matrix (n >= k), row-major A; W (n*k), tau (k) and wv (max(n, k)) work; Q (n x qc, qc = n or k), R
  * (k x k). */
-static void qr_one(const double *A, Py_ssize_t n, Py_ssize_t k, Py_ssize_t qc, double *W, double *tau, double *wv,
-                   double *Q, double *R) {
+static void qr_one(const double *restrict A, Py_ssize_t n, Py_ssize_t k, Py_ssize_t qc, double *restrict W,
+                   double *restrict tau, double *restrict wv, double *restrict Q, double *restrict R) {
     memcpy(W, A, (size_t)(n * k) * sizeof(double));
     for (Py_ssize_t i = 0; i < k; i++) {
         /* dlarfg: H = I - tau v v^T with v = (1, x / (alpha - beta)), H [alpha; x] = [beta; 0] */
@@ -87,7 +93,7 @@ static int cmp_desc(const void *a, const void *b) {
 
 /* One p x q matrix, row-major A; X (p*q) work; s (min(p, q)) out, descending. Returns 0, or 1 if the sweeps did
  * not converge (s is then NaN). The columns of X are those of A (p >= q) or of A^T (p < q). */
-static int sv_one(const double *A, Py_ssize_t p, Py_ssize_t q, double *X, double *s) {
+static int sv_one(const double *restrict A, Py_ssize_t p, Py_ssize_t q, double *restrict X, double *restrict s) {
     Py_ssize_t nc = p >= q ? q : p, len = p >= q ? p : q;
     /* X: nc columns of length len, each contiguous */
     for (Py_ssize_t j = 0; j < nc; j++)
@@ -132,7 +138,7 @@ static int sv_one(const double *A, Py_ssize_t p, Py_ssize_t q, double *X, double
 /* ---------------------------------------------------------------- triangular inverse, Gram solve */
 
 /* U (k x k) upper triangular -> X = U^-1 (upper), row-major. */
-static void upper_inv_one(const double *U, Py_ssize_t k, double *X) {
+static void upper_inv_one(const double *restrict U, Py_ssize_t k, double *restrict X) {
     for (Py_ssize_t i = 0; i < k * k; i++) X[i] = 0.0;
     for (Py_ssize_t c = 0; c < k; c++) { /* column c of X: U x = e_c, x_r = 0 for r > c */
         X[c * k + c] = 1.0 / U[c * k + c];
@@ -147,7 +153,8 @@ static void upper_inv_one(const double *U, Py_ssize_t k, double *X) {
 /* N (n x r) -> X = N (N^T N)^-1 (n x r); L (r*r) and Y (r*n) work. Returns 1 (X NaN) where N^T N is not positive
  * definite. Loops run along rows (contiguous, vectorized): N^T N as a sum of outer products of N's rows, the solves
  * on all n right-hand sides at once, Y = X^T. */
-static int gram_one(const double *N, Py_ssize_t n, Py_ssize_t r, double *L, double *Y, double *X) {
+static int gram_one(const double *restrict N, Py_ssize_t n, Py_ssize_t r, double *restrict L, double *restrict Y,
+                    double *restrict X) {
     for (Py_ssize_t i = 0; i < r * r; i++) L[i] = 0.0;
     for (Py_ssize_t t = 0; t < n; t++) {
         const double *Nt = N + t * r;
@@ -201,36 +208,43 @@ static int gram_one(const double *N, Py_ssize_t n, Py_ssize_t r, double *L, doub
 
 /* ---------------------------------------------------------------- a group's factorization and projector */
 
-/* One frame of a group of pipeline.dynamics.grouped: JT (n x m), the k columns sel (ascending) factored by one
+/* One frame of a group of pipeline.dynamics.grouped: J (m x n), whose J_C^T = JT (n x m) has the k columns sel (ascending) factored by one
  * Householder QR (numpy's Q, n x n); C = B^T JT (k x m); e2 (m) the squared column norms of E = JT - B C; R_C (k x k)
  * with C^T = Q_C R_C (k == m: Q_C = I, R_C = C^T), Ri = R_C^-1 (NaN where R_C is singular), Cpinv = Q_C R_C^-T (m x
- * k). work: 3 max(n, m) k + 2 (n + m) + k k doubles. */
-static void group_qr_one(const double *JT, Py_ssize_t n, Py_ssize_t m, const long long *sel, Py_ssize_t k, double *Q,
+ * k). work: n m + n k + 2 (n + m) + 2 max(n, m) k + max(n, m, k k) doubles. */
+static void group_qr_one(const double *restrict J, Py_ssize_t n, Py_ssize_t m, const long long *sel, Py_ssize_t k, double *Q,
                          double *C, double *e2, double *Rc, double *Ri, double *Cpinv, double *work) {
     Py_ssize_t big = n > m ? n : m;
-    double *As = work, *tau = As + big * k, *wv = tau + n + m, *Ct = wv + n + m, *Qc = Ct + big * k, *R = Qc + big * k;
-    for (Py_ssize_t r = 0; r < n; r++)
-        for (Py_ssize_t i = 0; i < k; i++) As[r * k + i] = JT[r * m + sel[i]];
-    qr_one(As, n, k, n, Ct, tau, wv, Q, R); /* Ct: qr_one's working copy here */
-    for (Py_ssize_t i = 0; i < k * m; i++) C[i] = 0.0;
-    for (Py_ssize_t r = 0; r < n; r++) { /* C = B^T JT, E's rows, row by row */
-        const double *Jr = JT + r * m;
-        for (Py_ssize_t i = 0; i < k; i++) {
-            const double b = Q[r * n + i];
-            double *Ci = C + i * m;
-            for (Py_ssize_t j = 0; j < m; j++) Ci[j] += b * Jr[j];
+    double *W = work, *V = W + n * m, *tau = V + n * k, *wv = tau + n + m, *Ct = wv + n + m, *Qc = Ct + big * k,
+           *R = Qc + big * k;
+    /* dgeqr2 on the columns sel, in order, each reflector applied to every column: W <- H_{k-1} ... H_0 J_C^T, so
+     * that C = B^T J_C^T is W's first k rows and E's column norms are those of its other rows */
+    transpose(J, m, n, W);
+    for (Py_ssize_t i = 0; i < k; i++) {
+        const Py_ssize_t c = (Py_ssize_t)sel[i];
+        double alpha = W[i * m + c], xnorm2 = 0.0, t = 0.0, beta = alpha;
+        for (Py_ssize_t r = i + 1; r < n; r++) wv[r] = W[r * m + c], xnorm2 += wv[r] * wv[r];
+        wv[i] = 1.0;
+        if (xnorm2 > 0.0) {
+            beta = -copysign(hypot(alpha, sqrt(xnorm2)), alpha);
+            double scal = 1.0 / (alpha - beta);
+            t = (beta - alpha) / beta;
+            for (Py_ssize_t r = i + 1; r < n; r++) wv[r] *= scal;
+            reflect(W + i * m, m, n - i, m, wv + i, 1, t, R);
         }
+        W[i * m + c] = beta; /* the factored column: exactly R's column */
+        for (Py_ssize_t r = i + 1; r < n; r++) W[r * m + c] = 0.0;
+        for (Py_ssize_t r = 0; r < n; r++) V[r * k + i] = r < i ? 0.0 : wv[r];
+        tau[i] = t;
     }
+    for (Py_ssize_t i = 0; i < k * m; i++) C[i] = W[i];
     for (Py_ssize_t j = 0; j < m; j++) e2[j] = 0.0;
-    for (Py_ssize_t r = 0; r < n; r++) {
-        for (Py_ssize_t j = 0; j < m; j++) wv[j] = JT[r * m + j];
-        for (Py_ssize_t i = 0; i < k; i++) {
-            const double b = Q[r * n + i];
-            const double *Ci = C + i * m;
-            for (Py_ssize_t j = 0; j < m; j++) wv[j] -= b * Ci[j];
-        }
-        for (Py_ssize_t j = 0; j < m; j++) e2[j] += wv[j] * wv[j];
-    }
+    for (Py_ssize_t r = k; r < n; r++)
+        for (Py_ssize_t j = 0; j < m; j++) e2[j] += W[r * m + j] * W[r * m + j];
+    for (Py_ssize_t r = 0; r < n; r++) /* Q = H_0 ... H_{k-1} (dorg2r's order) */
+        for (Py_ssize_t q = 0; q < n; q++) Q[r * n + q] = r == q ? 1.0 : 0.0;
+    for (Py_ssize_t i = k - 1; i >= 0; i--)
+        if (tau[i] != 0.0) reflect(Q + i * n + i, n, n - i, n - i, V + i * k + i, k, tau[i], wv);
     int singular = 0;
     if (k == m) { /* R_C = C^T (lower triangular); R_C^-1 = (C^-1)^T; C^+ = C^-1 */
         for (Py_ssize_t i = 0; i < k; i++)
@@ -244,7 +258,7 @@ static void group_qr_one(const double *JT, Py_ssize_t n, Py_ssize_t m, const lon
     } else {
         for (Py_ssize_t j = 0; j < m; j++)
             for (Py_ssize_t i = 0; i < k; i++) Ct[j * k + i] = C[i * m + j];
-        qr_one(Ct, m, k, k, As, tau, wv, Qc, Rc);
+        qr_one(Ct, m, k, k, W, tau, wv, Qc, Rc);
         for (Py_ssize_t i = 0; i < k; i++) singular |= !(Rc[i * k + i] != 0.0) || !isfinite(Rc[i * k + i]);
         if (!singular) {
             upper_inv_one(Rc, k, Ri);
@@ -284,21 +298,21 @@ static int projector_one(const double *N, Py_ssize_t nv, Py_ssize_t r, double *m
 
 /* ---------------------------------------------------------------- the contacts' rank-revealing QR */
 
-/* One J_C^T, JT (n x m) row-major: Householder QR with column pivoting (the unpicked column of largest residual
+/* One J_C, J (m x n) row-major, and its J_C^T = JT (n x m): Householder QR with column pivoting (the unpicked column of largest residual
  * norm first) while a residual is above rtol ||J||_F, k steps: J_C^T[:, sel] = Q [R; 0], and for every column
  * J_C^T = B C + E with B = Q[:, :k] and C (p x m, rows from k zero) the first k rows of Q^T J_C^T; e2 (m) the squared
  * column norms of E (the rows from k of Q^T J_C^T); sel (m) the picks in order (then -1); Q (n x n) complete; C^T =
  * Q_C R_C (Householder) and Cpinv = Q_C R_C^-T = C^+ (m x p, columns from k zero); smin = 1 / ||R_C^-1||_F (<= s_k(C)),
  * 0 if R_C is singular. Returns k. work: 2 n m + 2 (n + m) + 4 m^2 + 3 m + 2 doubles (see the caller). */
-static Py_ssize_t contact_qr_one(const double *JT, Py_ssize_t n, Py_ssize_t m, double rtol, long long *sel,
+static Py_ssize_t contact_qr_one(const double *restrict J, Py_ssize_t n, Py_ssize_t m, double rtol, long long *sel,
                                  double *Q, double *C, double *e2, double *smin, double *Cpinv, double *work) {
     Py_ssize_t p = n < m ? n : m, k = 0;
     double *W = work, *V = W + n * m, *tau = V + n * m, *wv = tau + n + m, *Ct = wv + n + m, *Qc = Ct + m * m,
            *Rc = Qc + m * m, *Ri = Rc + m * m, *nrm = Ri + m * m, *ref = nrm + m;
     Py_ssize_t *perm = (Py_ssize_t *)Ct; /* the column at each position (Ct is free until the end) */
     double jf2 = 0.0;
-    for (Py_ssize_t i = 0; i < n * m; i++) jf2 += JT[i] * JT[i];
-    memcpy(W, JT, (size_t)(n * m) * sizeof(double));
+    for (Py_ssize_t i = 0; i < n * m; i++) jf2 += J[i] * J[i];
+    transpose(J, m, n, W);
     for (Py_ssize_t j = 0; j < m; j++) sel[j] = -1, perm[j] = j, nrm[j] = 0.0;
     for (Py_ssize_t r = 0; r < n; r++) /* row by row: independent across columns, vectorized */
         for (Py_ssize_t j = 0; j < m; j++) nrm[j] += W[r * m + j] * W[r * m + j];
@@ -521,20 +535,20 @@ static PyObject *py_contact_qr(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "contact_qr: needs n >= 1, m >= 0");
     } else if (kb.len != G * (Py_ssize_t)sizeof(long long) || sb.len != G * m * (Py_ssize_t)sizeof(long long)) {
         PyErr_SetString(PyExc_ValueError, "contact_qr: k and sel must be int64 buffers of G and G*m entries");
-    } else if (need(&a, G * n * m, "JT") && need(&qb, G * n * n, "Q") && need(&cb, G * p * m, "C") &&
+    } else if (need(&a, G * n * m, "J") && need(&qb, G * n * n, "Q") && need(&cb, G * p * m, "C") &&
                need(&eb, G * m, "e2") && need(&mb, G, "smin") && need(&pb, G * m * p, "Cpinv")) {
         Py_ssize_t mm = m > 0 ? m : 1;
         work = (double *)malloc((size_t)(2 * n * m + 2 * (n + mm) + 4 * mm * mm + 3 * mm + 2) * sizeof(double));
         if (!work) {
             PyErr_NoMemory();
         } else {
-            const double *JT = (const double *)a.buf;
+            const double *J = (const double *)a.buf;
             long long *K = (long long *)kb.buf, *S = (long long *)sb.buf;
             double *Q = (double *)qb.buf, *Cm = (double *)cb.buf, *E = (double *)eb.buf, *Sm = (double *)mb.buf,
                    *P = (double *)pb.buf;
             Py_BEGIN_ALLOW_THREADS
             for (Py_ssize_t g = 0; g < G; g++)
-                K[g] = (long long)contact_qr_one(JT + g * n * m, n, m, rtol, S + g * m, Q + g * n * n, Cm + g * p * m,
+                K[g] = (long long)contact_qr_one(J + g * n * m, n, m, rtol, S + g * m, Q + g * n * n, Cm + g * p * m,
                                                  E + g * m, Sm + g, P + g * m * p, work);
             Py_END_ALLOW_THREADS
             out = Py_NewRef(Py_None);
@@ -557,7 +571,7 @@ static PyObject *py_group_qr(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "group_qr: needs 1 <= k <= min(n, m)");
     } else if (sb.len != k * (Py_ssize_t)sizeof(long long)) {
         PyErr_SetString(PyExc_ValueError, "group_qr: sel must be an int64 buffer of k entries");
-    } else if (need(&a, G * n * m, "JT") && need(&qb, G * n * n, "Q") && need(&cb, G * k * m, "C") &&
+    } else if (need(&a, G * n * m, "J") && need(&qb, G * n * n, "Q") && need(&cb, G * k * m, "C") &&
                need(&eb, G * m, "e2") && need(&rb, G * k * k, "R_C") && need(&ib, G * k * k, "R_C^-1") &&
                need(&pb, G * m * k, "C^+")) {
         const long long *sel = (const long long *)sb.buf;
@@ -567,16 +581,17 @@ static PyObject *py_group_qr(PyObject *self, PyObject *args) {
             PyErr_SetString(PyExc_ValueError, "group_qr: sel must be ascending column indices");
         } else {
             Py_ssize_t big = n > m ? n : m;
-            work = (double *)malloc((size_t)(3 * big * k + 2 * (n + m) + k * k + 1) * sizeof(double));
+            work = (double *)malloc((size_t)(n * m + n * k + 2 * (n + m) + 2 * big * k + big + k * k + 1) *
+                                    sizeof(double));
             if (!work) {
                 PyErr_NoMemory();
             } else {
-                const double *JT = (const double *)a.buf;
+                const double *J = (const double *)a.buf;
                 double *Q = (double *)qb.buf, *Cm = (double *)cb.buf, *E = (double *)eb.buf, *R = (double *)rb.buf,
                        *Ri = (double *)ib.buf, *P = (double *)pb.buf;
                 Py_BEGIN_ALLOW_THREADS
                 for (Py_ssize_t g = 0; g < G; g++)
-                    group_qr_one(JT + g * n * m, n, m, sel, k, Q + g * n * n, Cm + g * k * m, E + g * m, R + g * k * k,
+                    group_qr_one(J + g * n * m, n, m, sel, k, Q + g * n * n, Cm + g * k * m, E + g * m, R + g * k * k,
                                  Ri + g * k * k, P + g * m * k, work);
                 Py_END_ALLOW_THREADS
                 out = Py_NewRef(Py_None);
@@ -629,9 +644,9 @@ static PyMethodDef methods[] = {
     {"gram_solve", py_gram_solve, METH_VARARGS,
      "gram_solve(N, G, n, r, X) -> frames not positive definite: X = N (N^T N)^-1, N (G, n, r)"},
     {"contact_qr", py_contact_qr, METH_VARARGS,
-     "contact_qr(JT, G, n, m, rtol, k, sel, Q, C, e2, smin, Cpinv): the pivoted QR of J_C^T (G, n, m), see the C"},
+     "contact_qr(J, G, n, m, rtol, k, sel, Q, C, e2, smin, Cpinv): the pivoted QR of J_C^T, J_C (G, m, n), see the C"},
     {"group_qr", py_group_qr, METH_VARARGS,
-     "group_qr(JT, G, n, m, sel, k, Q, C, e2, R_C, R_C_inv, C_pinv): a group's factorization, see the C"},
+     "group_qr(J, G, n, m, sel, k, Q, C, e2, R_C, R_C_inv, C_pinv): a group's factorization, J_C (G, m, n), see the C"},
     {"projector", py_projector, METH_VARARGS,
      "projector(N, G, nv, r, mu, P) -> frames with NaN: the unweighted projector of a null-space basis N"},
     {NULL, NULL, 0, NULL}};

@@ -121,7 +121,7 @@ def _fast_group(J: np.ndarray, idx: np.ndarray, rows: np.ndarray, rtol: float) -
     sel = np.arange(mg) if k == mg else _pivot_columns(JT[0], k)
     # one compiled pass per frame (kernels.group_qr; kernels.reference_group_qr is the numpy reference): numpy's
     # Householder Q of the picked columns, C = B^T J_C^T, E's column norms, C^T = Q_C R_C, R_C^-1 and C^+
-    Qf, C, e2, Rc, Rc_inv, C_pinv = kernels.group_qr(JT, sel)
+    Qf, C, e2, Rc, Rc_inv, C_pinv = kernels.group_qr(Jg, sel)
     singular = ~np.isfinite(np.sum(Rc_inv, axis=(-2, -1)))
     e_f = np.sqrt(np.sum(e2, axis=-1))
     j_f = np.sqrt(np.sum(JT * JT, axis=(-2, -1)))

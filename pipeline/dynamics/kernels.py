@@ -98,7 +98,6 @@ def contact_qr(J_c: np.ndarray, rtol: float) -> tuple[np.ndarray, ...]:
         raise ValueError(f"contact_qr: needs (G, m, n), got shape {J.shape}")
     G, m, n = J.shape
     p = min(n, m)
-    JT = np.ascontiguousarray(np.swapaxes(J, -1, -2))
     k = np.empty(G, dtype=np.int64)
     sel = np.empty((G, m), dtype=np.int64)
     Q = np.empty((G, n, n))
@@ -106,21 +105,21 @@ def contact_qr(J_c: np.ndarray, rtol: float) -> tuple[np.ndarray, ...]:
     e2 = np.empty((G, m))
     s_min = np.empty(G)
     C_pinv = np.empty((G, m, p))
-    _kernels.contact_qr(JT, G, n, m, float(rtol), k, sel, Q, C, e2, s_min, C_pinv)
+    _kernels.contact_qr(J, G, n, m, float(rtol), k, sel, Q, C, e2, s_min, C_pinv)
     return k, sel, Q, C, e2, s_min, C_pinv
 
 
-def group_qr(JT: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, ...]:
+def group_qr(J_c: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, ...]:
     """A group's factorization (:func:`pipeline.dynamics.grouped._fast_group`): the columns ``sel`` (ascending, ``k``
-    of them) of every ``J_C^T`` of ``JT (G, n, m)`` factored by one Householder QR.
+    of them) of every ``J_C^T`` of ``J_c (G, m, n)`` factored by one Householder QR.
 
     Returns ``(Q (G, n, n), C (G, k, m), e2 (G, m), R_C (G, k, k), R_C^-1 (G, k, k), C^+ (G, m, k))``: ``Q``
-    numpy's complete Householder ``Q`` of ``JT[:, :, sel]``, ``C = B^T J_C^T`` (``B = Q[:, :, :k]``), ``e2`` the
+    numpy's complete Householder ``Q`` of ``J_C^T[:, sel]``, ``C = B^T J_C^T`` (``B = Q[:, :, :k]``), ``e2`` the
     squared column norms of ``E = J_C^T - B C``, ``C^T = Q_C R_C`` (with ``k == m``: ``Q_C = I``, ``R_C = C^T``),
     and ``C^+ = Q_C R_C^-T``; ``R_C^-1`` and ``C^+`` are NaN where ``R_C`` is singular."""
-    JT = np.ascontiguousarray(JT, dtype=float)
+    J = np.ascontiguousarray(J_c, dtype=float)
     sel = np.ascontiguousarray(sel, dtype=np.int64)
-    G, n, m = JT.shape
+    G, m, n = J.shape
     k = sel.size
     Q = np.empty((G, n, n))
     C = np.empty((G, k, m))
@@ -128,7 +127,7 @@ def group_qr(JT: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, ...]:
     Rc = np.empty((G, k, k))
     Ri = np.empty((G, k, k))
     Cp = np.empty((G, m, k))
-    _kernels.group_qr(JT, G, n, m, sel, k, Q, C, e2, Rc, Ri, Cp)
+    _kernels.group_qr(J, G, n, m, sel, k, Q, C, e2, Rc, Ri, Cp)
     return Q, C, e2, Rc, Ri, Cp
 
 
@@ -147,10 +146,10 @@ def null_projector(N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ------------------------------------------------------------------------------------------------ numpy references
-def reference_group_qr(JT: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, ...]:
+def reference_group_qr(J_c: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, ...]:
     """:func:`group_qr` in numpy (what :func:`pipeline.dynamics.grouped._fast_group` computed before the kernel):
     the reference the tests and ``make bench`` compare it with."""
-    JT = np.asarray(JT, dtype=float)
+    JT = np.swapaxes(np.asarray(J_c, dtype=float), -1, -2)
     k, m = len(sel), JT.shape[-1]
     Q, _ = np.linalg.qr(JT[:, :, sel], mode="complete")
     B = Q[:, :, :k]

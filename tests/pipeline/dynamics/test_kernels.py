@@ -115,8 +115,8 @@ def test_group_qr_and_null_projector_are_the_numpy_references(stance_J):
     from pipeline.dynamics.grouped import _pivot_columns
 
     sel = np.arange(J.shape[1]) if k == J.shape[1] else _pivot_columns(JT[0], k)
-    got = kernels.group_qr(JT, sel)
-    ref = kernels.reference_group_qr(JT, sel)
+    got = kernels.group_qr(J, sel)
+    ref = kernels.reference_group_qr(J, sel)
     for name, a, b in zip(("Q", "C", "e2", "R_C", "R_C^-1", "C^+"), got, ref, strict=True):
         tol = 1e-28 if name == "e2" else 1e-11 * max(1.0, float(np.max(np.abs(b))))
         np.testing.assert_allclose(a, b, atol=tol, err_msg=name)
