@@ -49,6 +49,28 @@ static void transpose(const double *restrict A, Py_ssize_t rows, Py_ssize_t cols
         for (Py_ssize_t c = 0; c < cols; c++) X[c * rows + r] = A[r * cols + c];
 }
 
+/* Step i of a Householder QR of the columns of W (n x m, row-major) in place: the reflector H_i (dlarfg's
+ * convention) that zeroes column c below row i, applied to the rows i.. of the columns from `from` (the others, and
+ * column c itself, are not touched: c is set to R's column exactly); its vector stored in the column (stride ldv) v
+ * (zeros above row i, 1 at i). Returns tau. wv: n work, w: m work. */
+static double column_step(double *restrict W, Py_ssize_t n, Py_ssize_t m, Py_ssize_t i, Py_ssize_t c, Py_ssize_t from,
+                          double *restrict v, Py_ssize_t ldv, double *restrict wv, double *restrict w) {
+    double alpha = W[i * m + c], xnorm2 = 0.0, t = 0.0, beta = alpha;
+    for (Py_ssize_t r = i + 1; r < n; r++) wv[r] = W[r * m + c], xnorm2 += wv[r] * wv[r];
+    wv[i] = 1.0;
+    if (xnorm2 > 0.0) {
+        beta = -copysign(hypot(alpha, sqrt(xnorm2)), alpha);
+        double scal = 1.0 / (alpha - beta);
+        t = (beta - alpha) / beta;
+        for (Py_ssize_t r = i + 1; r < n; r++) wv[r] *= scal;
+        if (from < m) reflect(W + i * m + from, m, n - i, m - from, wv + i, 1, t, w);
+    }
+    W[i * m + c] = beta;
+    for (Py_ssize_t r = i + 1; r < n; r++) W[r * m + c] = 0.0;
+    for (Py_ssize_t r = 0; r < n; r++) v[r * ldv] = r < i ? 0.0 : wv[r];
+    return t;
+}
+
 /* One n x k matrix (n >= k), row-major A; W (n*k), tau (k) and wv (max(n, k)) work; Q (n x qc, qc = n or k), R
  * (k x k). */
 static void qr_one(const double *restrict A, Py_ssize_t n, Py_ssize_t k, Py_ssize_t qc, double *restrict W,
@@ -222,20 +244,7 @@ static void group_qr_one(const double *restrict J, Py_ssize_t n, Py_ssize_t m, c
     transpose(J, m, n, W);
     for (Py_ssize_t i = 0; i < k; i++) {
         const Py_ssize_t c = (Py_ssize_t)sel[i];
-        double alpha = W[i * m + c], xnorm2 = 0.0, t = 0.0, beta = alpha;
-        for (Py_ssize_t r = i + 1; r < n; r++) wv[r] = W[r * m + c], xnorm2 += wv[r] * wv[r];
-        wv[i] = 1.0;
-        if (xnorm2 > 0.0) {
-            beta = -copysign(hypot(alpha, sqrt(xnorm2)), alpha);
-            double scal = 1.0 / (alpha - beta);
-            t = (beta - alpha) / beta;
-            for (Py_ssize_t r = i + 1; r < n; r++) wv[r] *= scal;
-            reflect(W + i * m, m, n - i, m, wv + i, 1, t, R);
-        }
-        W[i * m + c] = beta; /* the factored column: exactly R's column */
-        for (Py_ssize_t r = i + 1; r < n; r++) W[r * m + c] = 0.0;
-        for (Py_ssize_t r = 0; r < n; r++) V[r * k + i] = r < i ? 0.0 : wv[r];
-        tau[i] = t;
+        tau[i] = column_step(W, n, m, i, c, 0, V + i, k, wv, R);
     }
     for (Py_ssize_t i = 0; i < k * m; i++) C[i] = W[i];
     for (Py_ssize_t j = 0; j < m; j++) e2[j] = 0.0;
@@ -339,20 +348,7 @@ static Py_ssize_t contact_qr_one(const double *restrict J, Py_ssize_t n, Py_ssiz
             tn = ref[k];
             ref[k] = ref[best], ref[best] = tn;
         }
-        double alpha = W[k * m + k], xnorm2 = 0.0, t = 0.0, beta = alpha;
-        for (Py_ssize_t r = k + 1; r < n; r++) wv[r] = W[r * m + k], xnorm2 += wv[r] * wv[r];
-        wv[k] = 1.0;
-        if (xnorm2 > 0.0) {
-            beta = -copysign(hypot(alpha, sqrt(xnorm2)), alpha);
-            double scal = 1.0 / (alpha - beta);
-            t = (beta - alpha) / beta;
-            for (Py_ssize_t r = k + 1; r < n; r++) wv[r] *= scal;
-            if (k + 1 < m) reflect(W + k * m + k + 1, m, n - k, m - k - 1, wv + k, 1, t, Qc);
-        }
-        W[k * m + k] = beta; /* the picked column: exactly R's column */
-        for (Py_ssize_t r = k + 1; r < n; r++) W[r * m + k] = 0.0;
-        for (Py_ssize_t r = 0; r < n; r++) V[r * p + k] = r < k ? 0.0 : wv[r];
-        tau[k] = t;
+        tau[k] = column_step(W, n, m, k, k, k + 1, V + k, p, wv, Qc);
         for (Py_ssize_t j = k + 1; j < m; j++) { /* the row k leaves the residuals */
             nrm[j] -= W[k * m + j] * W[k * m + j];
             if (!(nrm[j] > 1e-4 * ref[j])) {
