@@ -111,6 +111,9 @@ def canonical_qr(
 
 
 
+#: Gram-Schmidt keep/drop decisions are taken over from another frame's pattern only when every
+#: residual is this far (relatively) from the threshold: both residuals agree to ~1e-11 of the largest
+#: column norm, the threshold is 3e-5 of it.
 _GS_MARGIN = 1e-4
 _GS_PATTERNS = 8
 _GS_SAMPLE = 16

@@ -305,10 +305,6 @@ def _group_projector(
     return P, rank_A, cond
 
 
-#: Gram-Schmidt keep/drop decisions are taken over from another frame's pattern only when every
-#: residual is this far (relatively) from the threshold: both residuals agree to ~1e-11 of the largest
-#: column norm, the threshold is 3e-5 of it.
-
 def contact_singular_values(J_c: np.ndarray, decomposition: ContactFactorization | None = None) -> np.ndarray:
     """``np.linalg.svd(J_c, compute_uv=False)``, ``(F, min(m, nv))`` descending, batched over frames.
 

@@ -28,10 +28,11 @@ from .plan import Run
 __all__ = ["RECORDING_SOURCES", "Manifest", "clean_json", "code_hash", "fingerprint", "log_is_complete",
            "recording_files", "write_text"]
 
-#: what a recording depends on: packages (every .py, .urdf and .json file below them) and modules
+#: what a recording depends on: packages (every .py, .urdf and .json file below them, and the C of the compiled
+#: kernels the controller calls) and modules
 RECORDING_SOURCES = ("sims.plant", "sims.control", "sims.scenarios", "sims.run", "sims.robots",
                      "pipeline.robot", "pipeline.dynamics", "pipeline.io")
-_SOURCE_SUFFIXES = (".py", ".urdf", ".json")
+_SOURCE_SUFFIXES = (".py", ".urdf", ".json", ".c")
 
 
 def recording_files() -> list[Path]:

@@ -43,13 +43,13 @@ def test_push_survival_is_counted_from_the_events():
 def test_recording_sources_exist_and_cover_the_recording():
     """Every module the recording depends on (:data:`RECORDING_SOURCES`) exists (a renamed one is an
     error, not silently skipped), and its files include the plant, control, scenario and run packages,
-    the robot descriptions and the pipeline's model, math and log writer."""
+    the robot descriptions and the pipeline's model, math (its compiled kernels' C included) and log writer."""
     names = {f.resolve().as_posix() for f in recording_files()}
     assert len(RECORDING_SOURCES) == 8
     for part in ("sims/plant/plant.py", "sims/plant/ground.py", "sims/control/controller.py", "sims/run/runner.py",
                  "sims/scenarios/biped.py", "sims/scenarios/quadruped.py", "sims/robots/biped.urdf",
                  "sims/robots/quadruped.json", "pipeline/dynamics/decomposition.py", "pipeline/io/writer.py",
-                 "pipeline/robot/model.py"):
+                 "pipeline/robot/model.py", "pipeline/dynamics/_kernels.c"):
         assert any(n.endswith(part) for n in names), part
     assert not any("/evaluation/" in n or "__pycache__" in n for n in names)
 
