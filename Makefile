@@ -28,13 +28,30 @@ help:
 $(STAMP): pyproject.toml pipeline/dynamics/_kernels.c
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	@# uv (pinned) installs the same pinned versions as pip in ~25 s instead of ~70-100 s (the README's Commands),
-	@# compiling the bytecode as pip does (else every test worker and subprocess compiles it at its first import);
-	@# pip is the fallback wherever uv cannot be installed or fails
+	@# uv (pinned) installs the same pinned versions as pip in ~5 s instead of ~70-100 s (the README's Commands);
+	@# pip is the fallback wherever uv cannot be installed or fails (it compiles all the bytecode itself)
 	$(PY) -m pip install --quiet uv==$(UV_VERSION) && \
-		$(VENV)/bin/uv pip install --quiet --compile-bytecode --reinstall-package fbid --python $(PY) -e ".[dev,ray]" \
+		$(VENV)/bin/uv pip install --quiet --reinstall-package fbid --python $(PY) -e ".[dev,ray]" \
 		|| { $(PY) -m pip install --quiet --upgrade pip && $(PY) -m pip install --quiet -e ".[dev,ray]"; }
+	@# the bytecode of what the commands and the tests import, written once here (else every test worker and
+	@# subprocess compiles it at its first import where PYTHONDONTWRITEBYTECODE is set): importing them writes ~3k
+	@# files in ~10 s, where compiling all 10.5k files of site-packages took 22-24 s for the same test time
+	env -u PYTHONDONTWRITEBYTECODE $(PY) -c "$$WARM_IMPORTS"
 	touch $(STAMP)
+
+export WARM_IMPORTS
+define WARM_IMPORTS
+import importlib
+for m in ("pipeline.cli pipeline.bench pipeline.identify pipeline.viz.rerun pipeline.viz.live pipeline.batch.engines "
+          "sims.cli sims.demo sims.evaluation.cli sims.ros_export pytest xdist xdist.plugin pytest_timeout hypothesis "
+          "ray nbclient nbformat ipykernel.kernelapp pandas matplotlib.pyplot rerun pyarrow.parquet scipy.sparse "
+          "scipy.linalg scipy.signal foxglove rosbags.rosbag1 rosbags.rosbag2 rosbags.typesys mcap_ros2.decoder "
+          "mcap_ros2.writer").split():
+    try:
+        importlib.import_module(m)
+    except Exception as err:  # a module that cannot be imported here: compiled where it is used, if ever
+        print(f"(bytecode: {m} not imported: {type(err).__name__})")
+endef
 
 venv: $(STAMP)
 
