@@ -36,7 +36,7 @@ $(STAMP): pyproject.toml pipeline/dynamics/_kernels.c
 	@# the bytecode of what the commands and the tests import, written once here (else every test worker and
 	@# subprocess compiles it at its first import where PYTHONDONTWRITEBYTECODE is set): importing them writes ~3k
 	@# files in ~10 s, where compiling all 10.5k files of site-packages took 22-24 s for the same test time
-	env -u PYTHONDONTWRITEBYTECODE $(PY) -c "$$WARM_IMPORTS"
+	env -u PYTHONDONTWRITEBYTECODE $(PY) -c "$$WARM_IMPORTS" || echo "(bytecode warm-up stopped: compiled where used)"
 	touch $(STAMP)
 
 export WARM_IMPORTS
@@ -49,7 +49,7 @@ for m in ("pipeline.cli pipeline.bench pipeline.identify pipeline.viz.rerun pipe
           "mcap_ros2.writer").split():
     try:
         importlib.import_module(m)
-    except Exception as err:  # a module that cannot be imported here: compiled where it is used, if ever
+    except BaseException as err:  # a module that cannot be imported here: compiled where it is used, if ever
         print(f"(bytecode: {m} not imported: {type(err).__name__})")
 endef
 

@@ -4,9 +4,12 @@
  * blocked drivers' set-up); the matrices here are at most a few dozen rows, where a plain loop is
  * several times faster. Every kernel works on a batch of C-contiguous float64 matrices given as
  * buffers (no numpy C API: nothing to rebuild against a numpy version), writes into output buffers
- * the Python wrapper allocates, and releases the GIL. The wrapper (kernels.py) checks shapes, types
- * and contiguity; the numpy path stays the reference, and tests/pipeline/dynamics/test_kernels.py
- * checks the agreement to rounding.
+ * the Python wrapper allocates, and releases the GIL. Call it through the wrapper (kernels.py): it
+ * checks shapes, types and contiguity and passes fresh outputs (this module checks the buffers'
+ * lengths, not their element type, and assumes inputs and outputs do not overlap). Sums of squares
+ * are not scaled: entries are assumed within ~1e-150..1e150 (the certificates decline frames
+ * outside that range). The numpy path stays the reference, and tests/pipeline/dynamics/
+ * test_kernels.py checks the agreement to rounding.
  *
  *   householder_qr  LAPACK's unblocked Householder QR (dgeqr2 + dorg2r, dlarfg's sign convention), so
  *                   Q and R are numpy's (np.linalg.qr) to rounding, signs included
@@ -58,7 +61,7 @@ static double column_step(double *restrict W, Py_ssize_t n, Py_ssize_t m, Py_ssi
     double alpha = W[i * m + c], xnorm2 = 0.0, t = 0.0, beta = alpha;
     for (Py_ssize_t r = i + 1; r < n; r++) wv[r] = W[r * m + c], xnorm2 += wv[r] * wv[r];
     wv[i] = 1.0;
-    if (xnorm2 > 0.0) {
+    if (xnorm2 != 0.0) { /* NaN too: it propagates */
         beta = -copysign(hypot(alpha, sqrt(xnorm2)), alpha);
         double scal = 1.0 / (alpha - beta);
         t = (beta - alpha) / beta;
@@ -402,7 +405,20 @@ static Py_ssize_t contact_qr_one(const double *restrict J, Py_ssize_t n, Py_ssiz
 
 /* ---------------------------------------------------------------- Python entry points */
 
+/* a * b * c, or -1 if a factor is negative or the product (in bytes of doubles) overflows */
+static Py_ssize_t prod3(Py_ssize_t a, Py_ssize_t b, Py_ssize_t c) {
+    Py_ssize_t ab, abc;
+    if (a < 0 || b < 0 || c < 0 || __builtin_mul_overflow(a, b, &ab) || __builtin_mul_overflow(ab, c, &abc) ||
+        abc > PY_SSIZE_T_MAX / (Py_ssize_t)sizeof(double))
+        return -1;
+    return abc;
+}
+
 static int need(Py_buffer *b, Py_ssize_t count, const char *what) {
+    if (count < 0) {
+        PyErr_Format(PyExc_ValueError, "%s: dimensions out of range", what);
+        return 0;
+    }
     if (b->len != count * (Py_ssize_t)sizeof(double)) {
         PyErr_Format(PyExc_ValueError, "%s: buffer of %zd bytes, expected %zd", what, b->len,
                      count * (Py_ssize_t)sizeof(double));
@@ -419,8 +435,8 @@ static PyObject *py_householder_qr(PyObject *self, PyObject *args) {
     double *work = NULL;
     if (G < 0 || k < 0 || n < k || (qc != n && qc != k)) {
         PyErr_SetString(PyExc_ValueError, "householder_qr: needs n >= k >= 0 and qc in (n, k)");
-    } else if (need(&a, G * n * k, "A") && need(&q, G * n * qc, "Q") && need(&r, G * k * k, "R")) {
-        work = (double *)malloc((size_t)(n * k + k + n + 1) * sizeof(double));
+    } else if (need(&a, prod3(G, n, k), "A") && need(&q, prod3(G, n, qc), "Q") && need(&r, prod3(G, k, k), "R")) {
+        work = (double *)malloc(G ? (size_t)(n * k + k + n + 1) * sizeof(double) : sizeof(double));
         if (!work) {
             PyErr_NoMemory();
         } else {
@@ -450,8 +466,8 @@ static PyObject *py_singular_values(PyObject *self, PyObject *args) {
     Py_ssize_t nc = p < q ? p : q;
     if (G < 0 || p < 0 || q < 0) {
         PyErr_SetString(PyExc_ValueError, "singular_values: negative dimension");
-    } else if (need(&a, G * p * q, "A") && need(&s, G * nc, "s")) {
-        work = (double *)malloc((size_t)(p * q + 1) * sizeof(double));
+    } else if (need(&a, prod3(G, p, q), "A") && need(&s, prod3(G, nc, 1), "s")) {
+        work = (double *)malloc(G ? (size_t)(p * q + 1) * sizeof(double) : sizeof(double));
         if (!work) {
             PyErr_NoMemory();
         } else {
@@ -477,7 +493,7 @@ static PyObject *py_upper_inverse(PyObject *self, PyObject *args) {
     PyObject *out = NULL;
     if (G < 0 || k < 0) {
         PyErr_SetString(PyExc_ValueError, "upper_inverse: negative dimension");
-    } else if (need(&u, G * k * k, "U") && need(&x, G * k * k, "X")) {
+    } else if (need(&u, prod3(G, k, k), "U") && need(&x, prod3(G, k, k), "X")) {
         const double *U = (const double *)u.buf;
         double *X = (double *)x.buf;
         Py_BEGIN_ALLOW_THREADS
@@ -498,8 +514,8 @@ static PyObject *py_gram_solve(PyObject *self, PyObject *args) {
     double *work = NULL;
     if (G < 0 || n < 0 || r < 0) {
         PyErr_SetString(PyExc_ValueError, "gram_solve: negative dimension");
-    } else if (need(&a, G * n * r, "N") && need(&x, G * n * r, "X")) {
-        work = (double *)malloc((size_t)(r * r + r * n + 1) * sizeof(double));
+    } else if (need(&a, prod3(G, n, r), "N") && need(&x, prod3(G, n, r), "X")) {
+        work = (double *)malloc(G ? (size_t)(r * r + r * n + 1) * sizeof(double) : sizeof(double));
         if (!work) {
             PyErr_NoMemory();
         } else {
@@ -531,10 +547,12 @@ static PyObject *py_contact_qr(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "contact_qr: needs n >= 1, m >= 0");
     } else if (kb.len != G * (Py_ssize_t)sizeof(long long) || sb.len != G * m * (Py_ssize_t)sizeof(long long)) {
         PyErr_SetString(PyExc_ValueError, "contact_qr: k and sel must be int64 buffers of G and G*m entries");
-    } else if (need(&a, G * n * m, "J") && need(&qb, G * n * n, "Q") && need(&cb, G * p * m, "C") &&
-               need(&eb, G * m, "e2") && need(&mb, G, "smin") && need(&pb, G * m * p, "Cpinv")) {
+    } else if (need(&a, prod3(G, n, m), "J") && need(&qb, prod3(G, n, n), "Q") && need(&cb, prod3(G, p, m), "C") &&
+               need(&eb, prod3(G, m, 1), "e2") && need(&mb, prod3(G, 1, 1), "smin") &&
+               need(&pb, prod3(G, m, p), "Cpinv")) {
         Py_ssize_t mm = m > 0 ? m : 1;
-        work = (double *)malloc((size_t)(2 * n * m + 2 * (n + mm) + 4 * mm * mm + 3 * mm + 2) * sizeof(double));
+        work = (double *)malloc(G ? (size_t)(2 * n * m + 2 * (n + mm) + 4 * mm * mm + 3 * mm + 2) * sizeof(double)
+                                  : sizeof(double));
         if (!work) {
             PyErr_NoMemory();
         } else {
@@ -567,18 +585,23 @@ static PyObject *py_group_qr(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "group_qr: needs 1 <= k <= min(n, m)");
     } else if (sb.len != k * (Py_ssize_t)sizeof(long long)) {
         PyErr_SetString(PyExc_ValueError, "group_qr: sel must be an int64 buffer of k entries");
-    } else if (need(&a, G * n * m, "J") && need(&qb, G * n * n, "Q") && need(&cb, G * k * m, "C") &&
-               need(&eb, G * m, "e2") && need(&rb, G * k * k, "R_C") && need(&ib, G * k * k, "R_C^-1") &&
-               need(&pb, G * m * k, "C^+")) {
-        const long long *sel = (const long long *)sb.buf;
-        int ok = 1;
-        for (Py_ssize_t i = 0; i < k; i++) ok &= sel[i] >= 0 && sel[i] < m && (i == 0 || sel[i] > sel[i - 1]);
-        if (!ok) {
+    } else if (need(&a, prod3(G, n, m), "J") && need(&qb, prod3(G, n, n), "Q") && need(&cb, prod3(G, k, m), "C") &&
+               need(&eb, prod3(G, m, 1), "e2") && need(&rb, prod3(G, k, k), "R_C") &&
+               need(&ib, prod3(G, k, k), "R_C^-1") && need(&pb, prod3(G, m, k), "C^+")) {
+        /* a copy, validated and then used: the caller's array could change while the GIL is released */
+        long long *sel = (long long *)malloc((size_t)k * sizeof(long long));
+        int ok = sel != NULL;
+        if (ok) memcpy(sel, sb.buf, (size_t)k * sizeof(long long));
+        for (Py_ssize_t i = 0; ok && i < k; i++) ok &= sel[i] >= 0 && sel[i] < m && (i == 0 || sel[i] > sel[i - 1]);
+        if (!sel) {
+            PyErr_NoMemory();
+        } else if (!ok) {
             PyErr_SetString(PyExc_ValueError, "group_qr: sel must be ascending column indices");
         } else {
             Py_ssize_t big = n > m ? n : m;
-            work = (double *)malloc((size_t)(n * m + n * k + 2 * (n + m) + 2 * big * k + big + k * k + 1) *
-                                    sizeof(double));
+            work = (double *)malloc(G ? (size_t)(n * m + n * k + 2 * (n + m) + 2 * big * k + big + k * k + 1) *
+                                            sizeof(double)
+                                      : sizeof(double));
             if (!work) {
                 PyErr_NoMemory();
             } else {
@@ -593,6 +616,7 @@ static PyObject *py_group_qr(PyObject *self, PyObject *args) {
                 out = Py_NewRef(Py_None);
             }
         }
+        free(sel);
     }
     free(work);
     Py_buffer *all[] = {&a, &sb, &qb, &cb, &eb, &rb, &ib, &pb};
@@ -609,8 +633,9 @@ static PyObject *py_projector(PyObject *self, PyObject *args) {
     Py_ssize_t n = nv - 6, r6 = r < 6 ? r : 6;
     if (G < 0 || r < 1 || r > n) {
         PyErr_SetString(PyExc_ValueError, "projector: needs 1 <= r <= nv - 6");
-    } else if (need(&a, G * nv * r, "N") && need(&mb, G * r6, "mu") && need(&pb, G * n * nv, "P")) {
-        work = (double *)malloc((size_t)(6 * r + r * r + 2 * r * n + 1) * sizeof(double));
+    } else if (need(&a, prod3(G, nv, r), "N") && need(&mb, prod3(G, r6, 1), "mu") &&
+               need(&pb, prod3(G, n, nv), "P")) {
+        work = (double *)malloc(G ? (size_t)(6 * r + r * r + 2 * r * n + 1) * sizeof(double) : sizeof(double));
         if (!work) {
             PyErr_NoMemory();
         } else {

@@ -125,7 +125,8 @@ def _fast_group(J: np.ndarray, idx: np.ndarray, rows: np.ndarray, rtol: float) -
     singular = ~np.isfinite(np.sum(Rc_inv, axis=(-2, -1)))
     e_f = np.sqrt(np.sum(e2, axis=-1))
     j_f = np.sqrt(np.sum(JT * JT, axis=(-2, -1)))
-    s_min = 1.0 / np.sqrt(np.sum(Rc_inv * Rc_inv, axis=(-2, -1)))  # <= s_k(C)
+    with np.errstate(over="ignore"):  # an R_C^-1 beyond 1e154 (a J_C outside the certified range): s_min 0
+        s_min = 1.0 / np.sqrt(np.sum(Rc_inv * Rc_inv, axis=(-2, -1)))  # <= s_k(C)
     good = ~singular & _certified(e_f, j_f, s_min, mg, nv, rtol)
     if not np.any(good):
         return None
@@ -139,7 +140,10 @@ def _certified(e_f: Any, j_f: Any, s_min: Any, m: int, nv: int, rtol: float) -> 
     SVD's rank with a factor-2 margin on both sides of its threshold (arrays over frames, or one frame's floats)."""
     # range(B) = range(J_C^T - E): at rounding level, B spans range(J_C^T) as accurately as the SVD
     # (angle <= ||E|| / s_k; an ill-conditioned pick shows here as a larger E)
-    good = e_f <= _E_ROUNDING * _EPS * j_f
+    # the sums of squares behind e_f, j_f and s_min are unscaled: within this range of ||J_C||_F none of the squares
+    # that matter under- or overflows (a J_C at 1e-154 would lose its rounding-level residual and pass)
+    good = (j_f > _CERTIFIED_NORM[0]) & (j_f < _CERTIFIED_NORM[1])
+    good &= e_f <= _E_ROUNDING * _EPS * j_f
     # rank: s_{k+1}(J) <= ||E||_F and s_k(J) >= s_min(C) - ||E||_F, against rtol * s_1(J)
     good &= e_f < 0.5 * rtol * j_f / math.sqrt(min(m, nv))
     good &= s_min - e_f > 2.0 * rtol * j_f
@@ -147,6 +151,7 @@ def _certified(e_f: Any, j_f: Any, s_min: Any, m: int, nv: int, rtol: float) -> 
 
 
 _EPS = float(np.finfo(float).eps)
+_CERTIFIED_NORM = (1e-120, 1e120)
 
 
 class FrameBasis(NamedTuple):
@@ -169,10 +174,11 @@ def frame_basis(J_c: np.ndarray, rtol: float = DEFAULT_RANK_RTOL) -> FrameBasis 
     m, nv = J.shape
     if m == 0:
         return None
+    global _LAST_FRAME_BASIS
     key = (J.shape, J.tobytes(), rtol)
-    last = _LAST_FRAME_BASIS
-    if last and last[0] == key:  # a controller asks twice a frame (qdd_d's solve, then eq 15 on the same J_C)
-        return last[1]
+    last_key, last = _LAST_FRAME_BASIS  # one read of one tuple: no other thread's entry half-seen
+    if last_key == key:  # a controller asks twice a frame (qdd_d's solve, then eq 15 on the same J_C)
+        return last
     k_, _, Q, _, e2, s_min, C_pinv = kernels.contact_qr(J[None], rtol)
     k = int(k_[0])
     out = None
@@ -183,12 +189,12 @@ def frame_basis(J_c: np.ndarray, rtol: float = DEFAULT_RANK_RTOL) -> FrameBasis 
         QT.flags.writeable = False  # shared with the next call on the same J_C
         L.flags.writeable = False
         out = FrameBasis(k, QT, L)
-    _LAST_FRAME_BASIS[:] = [key, out]
+    _LAST_FRAME_BASIS = (key, out)
     return out
 
 
 #: :func:`frame_basis`'s last ``(key, result)``: the same ``J_C`` and ``rtol`` give the same (read-only) result
-_LAST_FRAME_BASIS: list = []
+_LAST_FRAME_BASIS: tuple[Any, FrameBasis | None] = (None, None)
 
 
 def factorize_contacts(J_c: np.ndarray, rtol: float = DEFAULT_RANK_RTOL) -> ContactFactorization:

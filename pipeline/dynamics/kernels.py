@@ -28,6 +28,8 @@ __all__ = ["contact_qr", "gram_solve", "group_qr", "null_projector", "qr", "sing
 
 def _batch(A: np.ndarray, name: str) -> tuple[np.ndarray, tuple[int, ...]]:
     """``A`` as a C-contiguous float64 ``(G, rows, cols)`` array and its leading shape."""
+    if np.iscomplexobj(A):
+        raise TypeError(f"{name}: real matrices only")
     A = np.ascontiguousarray(A, dtype=float)
     if A.ndim < 2:
         raise ValueError(f"{name}: needs (..., rows, cols), got shape {A.shape}")
@@ -37,7 +39,8 @@ def _batch(A: np.ndarray, name: str) -> tuple[np.ndarray, tuple[int, ...]]:
 
 def qr(A: np.ndarray, mode: str = "reduced") -> tuple[np.ndarray, np.ndarray]:
     """Householder QR of ``A (..., n, k)``, ``n >= k``: ``Q (..., n, n | k)`` as ``np.linalg.qr(A, mode)`` gives it
-    and ``R (..., k, k)`` (its upper ``k x k`` block; the rows below are zero)."""
+    and ``R (..., k, k)`` (its upper ``k x k`` block; the rows below are zero). Entries within ~1e-150..1e150 (the
+    column norms are unscaled, unlike LAPACK's); NaN propagates."""
     Ab, lead = _batch(A, "qr")
     G, n, k = Ab.shape
     if n < k:
@@ -52,7 +55,8 @@ def qr(A: np.ndarray, mode: str = "reduced") -> tuple[np.ndarray, np.ndarray]:
 
 
 def singular_values(A: np.ndarray) -> np.ndarray:
-    """``np.linalg.svd(A, compute_uv=False)``: ``(..., min(p, q))`` descending (NaN where ``A`` has NaN or Inf)."""
+    """``np.linalg.svd(A, compute_uv=False)``: ``(..., min(p, q))`` descending (NaN where ``A`` has NaN; finite
+    entries within ~1e-150..1e150, the sums of squares being unscaled)."""
     Ab, lead = _batch(A, "singular_values")
     G, p, q = Ab.shape
     s = np.empty((G, min(p, q)))
@@ -84,11 +88,12 @@ def gram_solve(N: np.ndarray) -> np.ndarray:
 
 def contact_qr(J_c: np.ndarray, rtol: float) -> tuple[np.ndarray, ...]:
     """The rank-revealing QR of each ``J_C`` of ``J_c (G, m, n)`` that :mod:`.grouped` makes for a group, made here
-    per frame: ``k`` columns of ``J_C^T`` picked by Householder QR with column pivoting while a residual is above
-    ``rtol ||J_C||_F``, ascending, and factored by one Householder QR.
+    per frame: ``k`` columns of ``J_C^T`` picked by Householder QR with column pivoting (the largest residual first)
+    while a residual is above ``rtol ||J_C||_F``.
 
     Returns ``(k (G,), sel (G, m), Q (G, n, n), C (G, p, m), e2 (G, m), s_min (G,), C_pinv (G, m, p))``, ``p =
-    min(n, m)``: ``sel[:k]`` the picked columns (the rest -1), ``Q`` the Householder ``Q`` of ``J_C^T[:, sel[:k]]``,
+    min(n, m)``: ``sel[:k]`` the picked columns in pick order (the rest -1), ``Q`` the Householder ``Q`` of
+    ``J_C^T[:, sel[:k]]`` in that order,
     ``C = B^T J_C^T`` (``B = Q[:, :k]``; rows from ``k`` zero), ``e2`` the squared column norms of ``E = J_C^T - B C``,
     ``s_min = 1 / ||R_C^-1||_F`` (``<= s_k(C)``) with ``C^T = Q_C R_C``, 0 if ``R_C`` is singular, and ``C_pinv = C^+
     = Q_C R_C^-T`` (columns from ``k`` zero). Certify before use (:func:`pipeline.dynamics.grouped` says how).
@@ -118,7 +123,12 @@ def group_qr(J_c: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, ...]:
     squared column norms of ``E = J_C^T - B C``, ``C^T = Q_C R_C`` (with ``k == m``: ``Q_C = I``, ``R_C = C^T``),
     and ``C^+ = Q_C R_C^-T``; ``R_C^-1`` and ``C^+`` are NaN where ``R_C`` is singular."""
     J = np.ascontiguousarray(J_c, dtype=float)
-    sel = np.ascontiguousarray(sel, dtype=np.int64)
+    if J.ndim != 3:
+        raise ValueError(f"group_qr: needs (G, m, n), got shape {J.shape}")
+    sel_in = np.asarray(sel)
+    if sel_in.ndim != 1 or not np.issubdtype(sel_in.dtype, np.integer):
+        raise ValueError(f"group_qr: sel must be a 1-D array of column indices, got {sel_in.dtype} {sel_in.shape}")
+    sel = np.array(sel_in, dtype=np.int64)  # a copy: the kernel reads it without the GIL
     G, m, n = J.shape
     k = sel.size
     Q = np.empty((G, n, n))
@@ -138,6 +148,8 @@ def null_projector(N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``A = N_j^T`` has the singular values ``sqrt(1 - mu^2)`` (and 1); where they are well away from 0 this ``P`` is
     ``A^+ N^T`` to rounding."""
     N = np.ascontiguousarray(N, dtype=float)
+    if N.ndim != 3 or N.shape[1] < 7:
+        raise ValueError(f"null_projector: needs (G, nv, r) with nv > 6, got shape {N.shape}")
     G, nv, r = N.shape
     mu = np.empty((G, min(6, r)))
     P = np.empty((G, nv - 6, nv))

@@ -299,3 +299,42 @@ def test_random_shapes_agree_with_numpy():
         p, q = int(rng.integers(1, 20)), int(rng.integers(1, 20))
         A = rng.normal(size=(2, p, q))
         np.testing.assert_allclose(kernels.singular_values(A), np.linalg.svd(A, compute_uv=False), atol=1e-13 * p * q)
+
+
+def test_certificates_decline_jacobians_whose_squares_underflow():
+    """A J_C at 1e-154 whose second row differs at 1e-162 has rank 2 (the SVD's), but the unscaled sums of squares
+    lose that residual: outside the certificate's norm range the frame takes the SVD, in both fast paths."""
+    a, d = 1e-154, 1e-162
+    J = np.zeros((2, 7))
+    J[0, 0] = J[1, 0] = a
+    J[1, 1] = d
+    assert int(contact_decomposition(J).rank) == 2
+    assert frame_basis(J) is None
+    res = inverse_dynamics(np.eye(7), np.ones(7), J, np.zeros(7))
+    assert int(res.rank) == 2
+    g = _fast_group(np.stack([J, J]), np.arange(2), np.arange(2), 1e-9)
+    assert g is None  # both frames to the SVD
+    np.testing.assert_array_equal(inverse_dynamics(np.stack([np.eye(7)] * 2), np.ones((2, 7)), np.stack([J, J]),
+                                                   np.zeros((2, 7))).rank, [2, 2])
+    assert frame_basis(J * 1e150) is not None  # the same shape at a sane scale is certified
+
+
+def test_nan_propagates_and_bad_sizes_are_refused():
+    """A NaN below a pivot reaches every output (it is not dropped as a zero subcolumn); sizes whose byte counts
+    overflow, a float selection, complex input and wrong ranks are refused with an error, never a crash."""
+    J = np.random.default_rng(0).standard_normal((1, 3, 8))
+    J[0, 0, 5] = np.nan
+    Q, C, e2, _, Ri, _ = kernels.group_qr(J, np.array([0, 1, 2]))
+    assert np.isnan(Q).any() and np.isnan(C).any() and np.isnan(e2).any() and np.isnan(Ri).any()
+    with pytest.raises(ValueError, match="out of range"):
+        _kernels.upper_inverse(np.zeros(0), 1, 2**31, np.zeros(0))
+    with pytest.raises(ValueError, match="out of range"):
+        _kernels.singular_values(np.zeros(1), 2**61 + 1, 1, 1, np.zeros(1))
+    with pytest.raises(ValueError, match="column indices"):
+        kernels.group_qr(np.ones((1, 3, 8)), np.array([0.7, 1.2]))
+    with pytest.raises(ValueError, match="needs"):
+        kernels.group_qr(np.ones((3, 8)), np.array([0, 1]))
+    with pytest.raises(ValueError, match="nv > 6"):
+        kernels.null_projector(np.ones((1, 5, 2)))
+    with pytest.raises(TypeError, match="real"):
+        kernels.qr(np.ones((2, 3, 2), dtype=complex))
