@@ -34,7 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from .dynamics import DEFAULT_RANK_RTOL, inverse_dynamics
+from .dynamics import DEFAULT_RANK_RTOL, inverse_dynamics, kernels
+from .dynamics.grouped import _pivot_columns
 from .errors import LogFormatError
 from .io.cdr import NS_PER_S
 from .io.reader import open_log
@@ -103,8 +104,6 @@ def benchmark_kernels(spec: RobotSpec, frames: int = 2000, repeats: int = 3,
     """Each compiled kernel (:mod:`pipeline.dynamics.kernels`) against the numpy code it replaced, us per frame (best of
     ``repeats``), on the biped's double-support ``J_C`` (24 x 22, rank 12): a group's factorization and its projector
     over a batch (the replay), and one frame's pivoted QR against the SVD it replaced (the controller's calls)."""
-    from .dynamics import kernels
-    from .dynamics.grouped import _pivot_columns
 
     model, names, q, v, _ = _double_support_states(spec, frames, seed)
     J = model.batch_dynamics(q, v, names).J_c
@@ -447,8 +446,9 @@ def benchmark_gather(path: Path, repeats: int = 3) -> dict[str, float]:
 
 def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, seed: int = 0) -> dict[str, float]:
     """The same work twice in turn vs in two threads at once (best of ``repeats``): ``computeAllTerms`` over
-    ``frames`` states of the biped, and numpy's batched complete QR of as many ``22 x 24`` matrices. A ratio near 2
-    means the call releases the GIL (threads can use both cores), near 1 (or below) that it holds it."""
+    ``frames`` states of the biped, numpy's batched complete QR of as many ``22 x 24`` matrices, and the compiled
+    group QR of the same matrices. A ratio near 2 means the call releases the GIL (threads can use both cores), near 1
+    (or below) that it holds it."""
     import pinocchio as pin
 
     robot = spec.model()
@@ -458,7 +458,8 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
     q[:, 7:] = robot.joint_vector(spec.nominal_q) + rng.uniform(-0.2, 0.2, (frames, robot.n_joints))
     v = rng.normal(size=(frames, robot.nv))
     A = rng.standard_normal((frames, robot.nv, 24))
-    AT = np.ascontiguousarray(np.swapaxes(A, -1, -2))
+    AT = np.ascontiguousarray(np.swapaxes(A, -1, -2))  # the same matrices as J_C (24 x 22) for the kernel
+    sel = np.arange(12)
 
     def pinocchio_pass() -> None:
         data = model.createData()
@@ -471,9 +472,6 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
     def compiled() -> None:
         kernels.group_qr(AT, sel)
 
-    from .dynamics import kernels
-
-    sel = np.arange(12)
     return {name: _thread_ratio(fn, repeats) for name, fn in (("computeAllTerms", pinocchio_pass),
                                                                ("numpy batched QR", lapack),
                                                                ("compiled group QR", compiled))}
