@@ -27,17 +27,19 @@ Shapes: ``M (nv, nv)``, ``h (nv,)``, ``J_c (m, nv)``, ``qdd_des (nv,)``, bounds 
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
+from types import ModuleType
+from typing import Protocol
 
 import numpy as np
-import proxsuite
 
 from ..errors import InputError
 from .decomposition import InverseDynamicsResult, frame_subspaces, inverse_dynamics
 from .svd import DEFAULT_RANK_RTOL
 
-__all__ = ["BOUND_TOL", "STATUSES", "BoundedResult", "ForceLimits", "bounded_inverse_dynamics", "point_cone_rows",
-           "wrench_cone_rows"]
+__all__ = ["BOUND_TOL", "STATUSES", "BoundedResult", "ForceLimits", "LinearForceLimits", "bounded_inverse_dynamics",
+           "point_cone_rows", "wrench_cone_rows"]
 
 STATUSES = ("eq15", "redistributed", "no_force_limits", "clamped")
 #: slack on the bounds and force limits when accepting eq 15 or a QP solution (N m, N): the QPs are solved to
@@ -46,6 +48,45 @@ BOUND_TOL = 1e-6
 _CLAMP_REG = 1e-8  # eps of the "clamped" least squares: picks the minimum-norm torque among equally near ones
 _EPS_ABS = 1e-10  # proxsuite's absolute accuracy
 _MAX_ITER = 300  # measured: the biped's feasible problems take 7-9 iterations; far more means an infeasible one
+
+#: proxsuite's builds for a CPU's vector instructions, which its package prefers when the CPU has them
+_PROXSUITE_VECTOR_BUILDS = ("proxsuite.proxsuite_pywrap_avx2", "proxsuite.proxsuite_pywrap_avx512")
+
+
+class _PortableProxsuite:
+    """A ``sys.meta_path`` finder that makes proxsuite's AVX2 and AVX-512 builds look absent, so its package loads
+    its portable build (it finds nothing else: the other finders go on)."""
+
+    def find_spec(self, fullname: str, path: object, target: object = None) -> None:
+        if fullname in _PROXSUITE_VECTOR_BUILDS:
+            raise ModuleNotFoundError(fullname)  # what proxsuite's loader takes as "not built": it tries the next
+        return None
+
+
+def _import_proxsuite() -> ModuleType:
+    """proxsuite with its portable build, not the AVX2 / AVX-512 one its package picks by CPU.
+
+    The vector builds' solutions depend on where their work buffers fall in memory: one QP of the quadruped's
+    controller, solved 500 times from the same arrays between other allocations, gave 2 solutions 8e-17 apart with
+    the AVX2 build and 1 with the portable one, as fast (151 against 148-255 us a solve). A simulation through the
+    bounded inverse dynamics then differed from run to run of the same seed (the quadruped on terrain from 2.3 s on);
+    with the portable build it is the same bit for bit. The package's pick also differs between machines with and
+    without AVX-512, and the builds round differently (the portable and AVX2 solutions of that QP: 8e-17 apart). A
+    proxsuite imported before this module keeps the build it loaded (one build per process: nanobind refuses a
+    second).
+    """
+    if "proxsuite" in sys.modules:
+        return sys.modules["proxsuite"]
+    finder = _PortableProxsuite()
+    sys.meta_path.insert(0, finder)
+    try:
+        import proxsuite
+    finally:
+        sys.meta_path.remove(finder)
+    return proxsuite
+
+
+proxsuite = _import_proxsuite()
 
 
 @dataclass(frozen=True)
@@ -62,9 +103,31 @@ class ForceLimits:
         object.__setattr__(self, "C", C)
         object.__setattr__(self, "d", d)
 
+    @property
+    def n_forces(self) -> int:
+        """``m``: how many eq-17 forces the rows act on."""
+        return int(self.C.shape[1])
+
     def violation(self, forces: np.ndarray) -> float:
         """``max(C lambda - d)`` (<= 0: within the limits; 0 without rows)."""
         return float(np.max(self.C @ forces - self.d)) if self.C.shape[0] else 0.0
+
+
+class LinearForceLimits(Protocol):
+    """What :func:`bounded_inverse_dynamics` reads of its force limits (:class:`ForceLimits`, or one that builds
+    ``C`` only when a QP needs it): ``d (p,)``, ``n_forces`` (``m``), ``violation(lambda)`` = ``max(C lambda -
+    d)`` and ``C (p, m)``."""
+
+    @property
+    def C(self) -> np.ndarray: ...
+
+    @property
+    def d(self) -> np.ndarray: ...
+
+    @property
+    def n_forces(self) -> int: ...
+
+    def violation(self, forces: np.ndarray) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -113,7 +176,7 @@ def bounded_inverse_dynamics(
     tau_lower: np.ndarray,
     tau_upper: np.ndarray,
     weights: np.ndarray | None = None,
-    force_limits: ForceLimits | None = None,
+    force_limits: LinearForceLimits | None = None,
     *,
     rtol: float = DEFAULT_RANK_RTOL,
 ) -> BoundedResult:
@@ -123,9 +186,9 @@ def bounded_inverse_dynamics(
     n = res.tau.shape[0]
     if lo.shape != (n,) or hi.shape != (n,) or np.any(lo > hi) or np.isnan(lo).any() or np.isnan(hi).any():
         raise InputError(f"torque bounds must be two ({n},) vectors with lower <= upper")
-    limits = force_limits if force_limits is not None and force_limits.C.shape[0] else None
-    if limits is not None and limits.C.shape[1] != J_c.shape[0]:
-        raise InputError(f"force limits act on {limits.C.shape[1]} forces, J_c has {J_c.shape[0]} rows")
+    limits = force_limits if force_limits is not None and force_limits.d.shape[0] else None
+    if limits is not None and limits.n_forces != J_c.shape[0]:
+        raise InputError(f"force limits act on {limits.n_forces} forces, J_c has {J_c.shape[0]} rows")
     viol = 0.0 if limits is None else limits.violation(res.contact_forces)
     if _within(res.tau, lo, hi) and viol <= BOUND_TOL:
         return BoundedResult(res.tau, res.contact_forces, "eq15", res, 0.0, max(viol, 0.0))

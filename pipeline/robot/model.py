@@ -547,9 +547,8 @@ class RobotModel:
             q, _ = self.check_state(q)
             pin.framesForwardKinematics(self.model, self._data, q)
         oMf = self._data.oMf
-        fids = [self._frame_ids[self._contact(n).name] for n in names]
-        return (np.array([oMf[f].rotation for f in fids]).reshape(-1, 3, 3),
-                np.array([oMf[f].translation for f in fids]).reshape(-1, 3))
+        H = np.array([oMf[self._frame_ids[self._contact(n).name]].homogeneous for n in names]).reshape(-1, 4, 4)
+        return H[:, :3, :3], H[:, :3, 3]  # (one conversion a frame: half the cost of rotation and translation)
 
     def integrate(self, q: np.ndarray, v_dt: np.ndarray) -> np.ndarray:
         """``q (+) v_dt`` on the configuration manifold (quaternion base)."""

@@ -11,6 +11,7 @@ resultant (the points' forces summed with their moments about the foot frame).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,10 +19,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pipeline import ForceLimits, RobotModel, RobotProfile, point_cone_rows, wrench_cone_rows
+from pipeline import RobotModel, RobotProfile, point_cone_rows, wrench_cone_rows
 from pipeline.errors import InputError
 
-__all__ = ["ContactForceLimits", "ControlLimits", "shrink_polygon"]
+__all__ = ["ContactForceLimits", "ControlLimits", "FrameForceLimits", "shrink_polygon"]
 
 
 @dataclass(frozen=True)
@@ -115,48 +116,111 @@ class ContactForceLimits:
                                          lim.pyramid_mu, lim.min_normal_N)
                 cols = (np.array([col[p] for p in pts], dtype=int)[:, None] + np.arange(3)).ravel()
                 feet.append(_FootRows(row, Cl, d, at(foot.frame), [at(p) for p in pts], cols,
-                                      col[foot.frame] if framed else None))
+                                      col[foot.frame] if framed else None, [col[p] for p in pts]))
                 row += len(d)
             else:  # a point foot (or one without a sole): each point's force in its friction pyramid
                 Cp, d = point_cone_rows(lim.pyramid_mu, lim.min_normal_N)
                 for p in pts:
-                    feet.append(_FootRows(row, Cp, d, None, [], col[p] + np.arange(3), None))
+                    feet.append(_FootRows(row, Cp, d, None, [], col[p] + np.arange(3), None, [col[p]]))
                     row += len(d)
         d_all = np.concatenate([f.d for f in feet]) if feet else np.zeros(0)
-        return _Layout(m, row, tuple(query), feet, d_all)
+        # the rows on the stacked per-foot wrenches (a flat foot's local [f; m], a point's world force): block-diagonal
+        widths = [6 if f.frame is not None else 3 for f in feet]
+        blocks = np.zeros((row, sum(widths)))
+        at_w = 0
+        for f, w in zip(feet, widths, strict=True):
+            blocks[f.row:f.row + len(f.d), at_w:at_w + w] = f.C_local
+            at_w += w
+        return _Layout(m, row, tuple(query), feet, d_all, blocks)
 
-    def __call__(self, model: RobotModel, names: Sequence[str]) -> ForceLimits:
+    def __call__(self, model: RobotModel, names: Sequence[str]) -> FrameForceLimits:
         key = tuple(names)
         lay = self._layouts.get(key)
         if lay is None:
             lay = self._layouts[key] = self._layout(model, key)
+        R_all, p_all = model.contact_placements(lay.query) if lay.query else (np.zeros((0, 3, 3)), np.zeros((0, 3)))
+        return FrameForceLimits(lay, R_all, p_all)
+
+
+class FrameForceLimits:
+    """One frame's ``C lambda <= d`` (the interface of :class:`pipeline.ForceLimits`): :meth:`violation` from each
+    foot's resultant wrench, without building ``C``; ``C`` is built on first use, which only the bounded inverse
+    dynamics' QPs make (eq 15 within the limits, most frames, needs only the violation: measured 129 against ~20 us
+    a frame for the biped)."""
+
+    def __init__(self, layout: _Layout, R_all: np.ndarray, p_all: np.ndarray) -> None:
+        self._lay, self._R, self._p = layout, R_all, p_all
+        self.d = layout.d
+        self.n_forces = layout.m
+
+    def violation(self, forces: np.ndarray) -> float:
+        """``max(C lambda - d)`` (<= 0: within the limits; 0 without rows): the rows of each flat foot in its own
+        frame on its resultant wrench ``[R^T sum f; R^T sum (m + (p - o) x f)]`` (the sums ``C``'s columns hold),
+        those of a point foot on its world force, as one block-diagonal product. The sums run in scalar
+        arithmetic, as in :class:`pipeline.robot.wrench.FootWrenches`: a few points a foot, where numpy's cost per
+        call dominates (measured for the biped: ~7 us, against ~100 us to build ``C``)."""
+        lay = self._lay
+        if not lay.feet:
+            return 0.0
+        lam = np.asarray(forces, dtype=float).tolist()
+        p = self._p.tolist()
+        R = self._R.tolist()
+        w: list[float] = []
+        for f in lay.feet:
+            if f.frame is None:
+                c = int(f.cols[0])
+                w += lam[c:c + 3]
+                continue
+            ox, oy, oz = p[f.frame]
+            fx = fy = fz = mx = my = mz = 0.0
+            if f.frame_col is not None:
+                fx, fy, fz, mx, my, mz = lam[f.frame_col:f.frame_col + 6]
+            for k, c in zip(f.points, f.point_cols, strict=True):
+                px, py, pz = p[k]
+                rx, ry, rz = px - ox, py - oy, pz - oz
+                gx, gy, gz = lam[c:c + 3]
+                fx += gx
+                fy += gy
+                fz += gz
+                mx += ry * gz - rz * gy
+                my += rz * gx - rx * gz
+                mz += rx * gy - ry * gx
+            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R[f.frame]
+            w += [r00 * fx + r10 * fy + r20 * fz, r01 * fx + r11 * fy + r21 * fz, r02 * fx + r12 * fy + r22 * fz,
+                  r00 * mx + r10 * my + r20 * mz, r01 * mx + r11 * my + r21 * mz, r02 * mx + r12 * my + r22 * mz]
+        return float((lay.blocks @ np.array(w) - lay.d).max())
+
+    @functools.cached_property
+    def C(self) -> np.ndarray:
+        """``C (p, m)`` at the frame's placements: per foot its rows in world axes on the points' forces (a point
+        force ``f`` at ``p`` adds the moment ``(p - o) x f``) and on a 6-D contact's own wrench."""
+        lay = self._lay
         C = np.zeros((lay.rows, lay.m))
-        if lay.query:
-            R_all, p_all = model.contact_placements(lay.query)
         for f in lay.feet:
             rows = slice(f.row, f.row + len(f.d))
             if f.frame is None:  # point rows in world axes
                 C[rows, f.cols] = f.C_local
                 continue
-            R, o = R_all[f.frame], p_all[f.frame]
+            R, o = self._R[f.frame], self._p[f.frame]
             CR, CM = f.C_local[:, :3] @ R.T, f.C_local[:, 3:] @ R.T  # rows on the world force, moment
             if f.frame_col is not None:
                 C[rows, f.frame_col:f.frame_col + 3] = CR
                 C[rows, f.frame_col + 3:f.frame_col + 6] = CM
             if f.points:
-                r = p_all[f.points] - o  # (N, 3): a point force f adds the moment r x f = [r]x f
+                r = self._p[f.points] - o  # (N, 3): a point force f adds the moment r x f = [r]x f
                 rx = np.zeros((len(r), 3, 3))
                 rx[:, 0, 1], rx[:, 0, 2], rx[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
                 rx[:, 1, 0], rx[:, 2, 0], rx[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
                 blocks = CR[None] + CM[None] @ rx  # (N, p, 3)
                 C[rows, f.cols] = blocks.transpose(1, 0, 2).reshape(len(f.d), -1)
-        return ForceLimits(C, lay.d)
+        return C
 
 
 class _FootRows(NamedTuple):
     """One foot's (or point's) rows of a contact set's limits: first row, rows in its own frame (on the local
     wrench, or on a point's world force), ``d``, its frame's and points' indices into the layout's placement
-    query, the points' columns (3 each, flattened), the frame's own first column (a 6-D contact) or None."""
+    query, the points' columns (3 each, flattened), the frame's own first column (a 6-D contact) or None, and each
+    point's first column."""
 
     row: int
     C_local: np.ndarray
@@ -165,6 +229,7 @@ class _FootRows(NamedTuple):
     points: list[int]
     cols: np.ndarray
     frame_col: int | None
+    point_cols: list[int]
 
 
 class _Layout(NamedTuple):
@@ -173,3 +238,4 @@ class _Layout(NamedTuple):
     query: tuple[str, ...]
     feet: list[_FootRows]
     d: np.ndarray
+    blocks: np.ndarray  # (rows, sum of 6 per flat foot and 3 per point): each foot's C_local on the diagonal

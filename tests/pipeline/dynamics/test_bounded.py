@@ -145,3 +145,42 @@ def test_wrench_cone_rows_catch_each_infeasible_wrench():
     Cp, dp = point_cone_rows(0.5)
     assert set(np.flatnonzero(Cp @ [1.0, 0.0, 10.0] - dp > 0)) == set()
     assert set(np.flatnonzero(Cp @ [0.0, 6.0, 10.0] - dp > 0)) == {3}
+
+
+def _distinct_solutions(solve, repeats: int = 150) -> int:
+    """How many different bit patterns ``solve()`` returns when called ``repeats`` times between allocations of
+    random sizes (each call's buffers then fall elsewhere in memory)."""
+    rng = np.random.default_rng(0)
+    held, seen = [], set()
+    for _ in range(repeats):
+        held.append(np.empty(int(rng.integers(1, 400))))
+        seen.add(solve().tobytes())
+    return len(seen)
+
+
+@pytest.mark.parametrize("fraction", [0.9, 0.5])
+def test_the_qp_solution_does_not_depend_on_where_its_buffers_fall(fraction):
+    """The QPs give the same bits wherever their work buffers fall: proxsuite's portable build is loaded. The
+    quadruped on four feet at a seeded state, each point in its friction pyramid (mu 0.3) and every torque bound at
+    ``fraction`` of eq 15's largest: its AVX2 build gave 2 different solutions in 150 calls of each of these
+    problems (and of 20 of 24 such problems of the two robots), the portable build 1; a simulation through them
+    differed from run to run of one seed. And a fresh process that imports ``pipeline`` loads the portable build."""
+    import subprocess
+    import sys
+
+    spec = sims.robots.load("quadruped")
+    model = spec.model()
+    names = spec.stance_contacts(list(spec.feet), "point")
+    rng = np.random.default_rng(0)
+    q, v = random_state(model, spec, names, rng)
+    fd, qdd, _ = achievable_qdd(model, q, v, names, rng)
+    Cp, d = point_cone_rows(0.3)
+    limits = ForceLimits(np.kron(np.eye(len(names)), Cp), np.tile(d, len(names)))
+    bound = fraction * np.abs(inverse_dynamics(fd.M, fd.h, fd.J_c, qdd).tau).max() * np.ones(model.n_joints)
+    res = bounded_inverse_dynamics(fd.M, fd.h, fd.J_c, qdd, -bound, bound, force_limits=limits)
+    assert res.status in {"no_force_limits", "clamped"}  # a QP was solved
+    assert _distinct_solutions(lambda: bounded_inverse_dynamics(fd.M, fd.h, fd.J_c, qdd, -bound, bound,
+                                                                force_limits=limits).tau) == 1
+    code = "import pipeline, proxsuite; print(proxsuite._submodule.__name__)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["proxsuite.proxsuite_pywrap"]

@@ -51,6 +51,10 @@ def test_contact_force_limits_act_on_each_foots_resultant(robot, mode, seeded_co
         else:
             rows += [point_cone_rows(lim.pyramid_mu)[0] @ lam[col[p]:col[p] + 3] for p in foot.points]
     np.testing.assert_allclose(fl.C @ lam, np.concatenate(rows), atol=ROUNDING * np.abs(fl.C).max() * 10)
+    # the violation without C (from each foot's resultant): the same as C's, for forces inside and outside the limits
+    for scale in (1e-3, 1.0, 1e3):
+        assert fl.violation(scale * lam) == pytest.approx(float(np.max(fl.C @ (scale * lam) - fl.d)),
+                                                          abs=ROUNDING * scale * np.abs(fl.C).max() * 10)
     assert lim.pyramid_mu == pytest.approx(0.8 / np.sqrt(2))
 
 
