@@ -28,6 +28,7 @@ Shapes: ``M (nv, nv)``, ``h (nv,)``, ``J_c (m, nv)``, ``qdd_des (nv,)``, bounds 
 from __future__ import annotations
 
 import sys
+import warnings
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Protocol
@@ -51,16 +52,7 @@ _MAX_ITER = 300  # measured: the biped's feasible problems take 7-9 iterations; 
 
 #: proxsuite's builds for a CPU's vector instructions, which its package prefers when the CPU has them
 _PROXSUITE_VECTOR_BUILDS = ("proxsuite.proxsuite_pywrap_avx2", "proxsuite.proxsuite_pywrap_avx512")
-
-
-class _PortableProxsuite:
-    """A ``sys.meta_path`` finder that makes proxsuite's AVX2 and AVX-512 builds look absent, so its package loads
-    its portable build (it finds nothing else: the other finders go on)."""
-
-    def find_spec(self, fullname: str, path: object, target: object = None) -> None:
-        if fullname in _PROXSUITE_VECTOR_BUILDS:
-            raise ModuleNotFoundError(fullname)  # what proxsuite's loader takes as "not built": it tries the next
-        return None
+_PROXSUITE_PORTABLE = "proxsuite.proxsuite_pywrap"
 
 
 def _import_proxsuite() -> ModuleType:
@@ -71,19 +63,24 @@ def _import_proxsuite() -> ModuleType:
     the AVX2 build and 1 with the portable one, as fast (151 against 148-255 us a solve). A simulation through the
     bounded inverse dynamics then differed from run to run of the same seed (the quadruped on terrain from 2.3 s on);
     with the portable build it is the same bit for bit. The package's pick also differs between machines with and
-    without AVX-512, and the builds round differently (the portable and AVX2 solutions of that QP: 8e-17 apart). A
-    proxsuite imported before this module keeps the build it loaded (one build per process: nanobind refuses a
-    second).
+    without AVX-512, and the builds round differently (the portable and AVX2 solutions of that QP: 8e-17 apart).
+
+    The vector builds are marked absent in ``sys.modules`` (``None``: an import of them raises
+    ModuleNotFoundError, which proxsuite's loader takes as "not built" and tries the next; a second build loaded
+    later would abort the process, nanobind refuses to register its types twice). A proxsuite imported before this
+    module keeps the build it loaded, with a warning.
     """
-    if "proxsuite" in sys.modules:
-        return sys.modules["proxsuite"]
-    finder = _PortableProxsuite()
-    sys.meta_path.insert(0, finder)
-    try:
-        import proxsuite
-    finally:
-        sys.meta_path.remove(finder)
-    return proxsuite
+    if "proxsuite" not in sys.modules:
+        for name in _PROXSUITE_VECTOR_BUILDS:
+            sys.modules.setdefault(name, None)  # type: ignore[arg-type]
+    import proxsuite as loaded
+
+    build = getattr(getattr(loaded, "_submodule", None), "__name__", _PROXSUITE_PORTABLE)
+    if build != _PROXSUITE_PORTABLE:
+        warnings.warn(f"proxsuite was imported before pipeline with its build {build}: the bounded inverse dynamics' "
+                      "QP solutions then depend at rounding level on memory layout (import pipeline first for "
+                      "results that are the same bit for bit)", RuntimeWarning, stacklevel=2)
+    return loaded
 
 
 proxsuite = _import_proxsuite()

@@ -154,15 +154,25 @@ class FrameForceLimits:
         self.n_forces = layout.m
 
     def violation(self, forces: np.ndarray) -> float:
-        """``max(C lambda - d)`` (<= 0: within the limits; 0 without rows): the rows of each flat foot in its own
-        frame on its resultant wrench ``[R^T sum f; R^T sum (m + (p - o) x f)]`` (the sums ``C``'s columns hold),
-        those of a point foot on its world force, as one block-diagonal product. The sums run in scalar
-        arithmetic, as in :class:`pipeline.robot.wrench.FootWrenches`: a few points a foot, where numpy's cost per
-        call dominates (measured for the biped: ~7 us, against ~100 us to build ``C``)."""
+        """``max(C lambda - d)`` (<= 0: within the limits; 0 without rows; NaN if a force is not finite)."""
+        m = self.margins(forces)
+        return float(m.max()) if m.size else 0.0
+
+    def margins(self, forces: np.ndarray) -> np.ndarray:
+        """``C lambda - d`` (p,) without building ``C``: the rows of each flat foot in its own frame on its resultant
+        wrench ``[R^T sum f; R^T sum (m + (p - o) x f)]`` (the sums ``C``'s columns hold), those of a point foot on
+        its world force, as one block-diagonal product. All NaN if a force is not finite (also one in a column
+        without rows: such a frame is never "within the limits"). The sums run in scalar arithmetic, as in
+        :class:`pipeline.robot.wrench.FootWrenches`: a few points a foot, where numpy's cost per call dominates
+        (measured for the biped: ~7 us, against ~100 us to build ``C``)."""
         lay = self._lay
+        lam = np.asarray(forces, dtype=float).reshape(-1).tolist()
+        if len(lam) != lay.m:
+            raise InputError(f"force limits act on {lay.m} forces, got {len(lam)}")
         if not lay.feet:
-            return 0.0
-        lam = np.asarray(forces, dtype=float).tolist()
+            return np.zeros(0)
+        if not math.isfinite(sum(lam)):
+            return np.full(lay.rows, math.nan)
         p = self._p.tolist()
         R = self._R.tolist()
         w: list[float] = []
@@ -188,7 +198,7 @@ class FrameForceLimits:
             (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R[f.frame]
             w += [r00 * fx + r10 * fy + r20 * fz, r01 * fx + r11 * fy + r21 * fz, r02 * fx + r12 * fy + r22 * fz,
                   r00 * mx + r10 * my + r20 * mz, r01 * mx + r11 * my + r21 * mz, r02 * mx + r12 * my + r22 * mz]
-        return float((lay.blocks @ np.array(w) - lay.d).max())
+        return lay.blocks @ np.array(w) - lay.d
 
     @functools.cached_property
     def C(self) -> np.ndarray:

@@ -164,7 +164,8 @@ def test_the_qp_solution_does_not_depend_on_where_its_buffers_fall(fraction):
     quadruped on four feet at a seeded state, each point in its friction pyramid (mu 0.3) and every torque bound at
     ``fraction`` of eq 15's largest: its AVX2 build gave 2 different solutions in 150 calls of each of these
     problems (and of 20 of 24 such problems of the two robots), the portable build 1; a simulation through them
-    differed from run to run of one seed. And a fresh process that imports ``pipeline`` loads the portable build."""
+    differed from run to run of one seed. And a fresh process that imports ``pipeline`` loads the portable build; one
+    that imported proxsuite first is warned (on a CPU where its package picks a vector build)."""
     import subprocess
     import sys
 
@@ -184,3 +185,8 @@ def test_the_qp_solution_does_not_depend_on_where_its_buffers_fall(fraction):
     code = "import pipeline, proxsuite; print(proxsuite._submodule.__name__)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["proxsuite.proxsuite_pywrap"]
+    # proxsuite imported first keeps the build its package picked, and pipeline says so
+    first = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", "import proxsuite, pipeline"],
+                           capture_output=True, text=True)
+    assert (first.returncode != 0) == ("proxsuite.proxsuite_pywrap_" in first.stderr)
+    assert first.returncode == 0 or "imported before pipeline" in first.stderr

@@ -7,6 +7,7 @@ import pytest
 
 import sims.robots
 from pipeline import RobotProfile, point_cone_rows, wrench_cone_rows
+from pipeline.errors import InputError
 from sims.control.gains import Gains
 from sims.control.limits import ContactForceLimits, ControlLimits, shrink_polygon
 from sims.run import Setup, prepare
@@ -51,11 +52,48 @@ def test_contact_force_limits_act_on_each_foots_resultant(robot, mode, seeded_co
         else:
             rows += [point_cone_rows(lim.pyramid_mu)[0] @ lam[col[p]:col[p] + 3] for p in foot.points]
     np.testing.assert_allclose(fl.C @ lam, np.concatenate(rows), atol=ROUNDING * np.abs(fl.C).max() * 10)
-    # the violation without C (from each foot's resultant): the same as C's, for forces inside and outside the limits
-    for scale in (1e-3, 1.0, 1e3):
-        assert fl.violation(scale * lam) == pytest.approx(float(np.max(fl.C @ (scale * lam) - fl.d)),
-                                                          abs=ROUNDING * scale * np.abs(fl.C).max() * 10)
     assert lim.pyramid_mu == pytest.approx(0.8 / np.sqrt(2))
+
+
+def _contact_sets(spec) -> list[list[str]]:
+    """The controller's sets (every foot by points, every foot by its 6-D frame, one foot) and mixed ones no mode
+    builds: one foot's frame with its own points and the other feet's points; the points in reverse order."""
+    feet = list(spec.feet)
+    points = spec.stance_contacts(feet, "point")
+    first_frame = spec.stance_contacts(feet[:1], "6d")
+    return [points, spec.stance_contacts(feet, "6d"), spec.stance_contacts(feet[:1], "point"), first_frame + points,
+            points[::-1]]
+
+
+@pytest.mark.parametrize("robot", ["biped", "quadruped"])
+def test_force_limit_margins_without_C_equal_Cs(robot, seeded_configuration):
+    """``margins`` (each foot's rows on its resultant wrench, no ``C`` built) equals ``C lambda - d`` row by row on
+    every contact set, at random forces of three magnitudes; ``violation`` is its maximum; a force that is not
+    finite makes every margin and the violation NaN (never "within the limits", also in a column without rows), and
+    a wrong length is refused."""
+    spec = sims.robots.load(robot)
+    model = spec.model()
+    prof = RobotProfile.from_spec(spec, model)
+    limits = ContactForceLimits(prof, ControlLimits(prof.effort_limit_Nm, mu=0.8))
+    rng = np.random.default_rng(5)
+    q = seeded_configuration(model, spec, rng)
+    for names in _contact_sets(spec):
+        model.frame_dynamics(q, np.zeros(model.nv), names)
+        fl = limits(model, names)
+        assert fl.n_forces == model.contact_rows(names) and fl.d.shape == (fl.C.shape[0],)
+        for scale in (1e-3, 1.0, 1e3):
+            lam = scale * rng.normal(size=fl.n_forces)
+            lam[2::3] = np.abs(lam[2::3]) * rng.uniform(0.0, 3.0, size=lam[2::3].shape)  # some rows in, some out
+            ref = fl.C @ lam - fl.d
+            tol = ROUNDING * 10 * max(1.0, float(np.abs(fl.C).max(initial=0.0) * np.abs(lam).sum()))
+            np.testing.assert_allclose(fl.margins(lam), ref, rtol=0, atol=tol, err_msg=str(names))
+            assert fl.violation(lam) == (pytest.approx(float(ref.max()), abs=tol) if ref.size else 0.0)
+        for bad in (np.nan, np.inf):
+            lam = rng.normal(size=fl.n_forces)
+            lam[-1] = bad  # the last contact: a point's or a frame's column
+            assert np.isnan(fl.margins(lam)).all() and np.isnan(fl.violation(lam)) == bool(fl.d.size)
+        with pytest.raises(InputError, match="act on"):
+            fl.margins(np.zeros(fl.n_forces + 1))
 
 
 def test_shrunk_sole_keeps_its_shape_inside():
