@@ -145,8 +145,8 @@ class ContactForceLimits:
 class FrameForceLimits:
     """One frame's ``C lambda <= d`` (the interface of :class:`pipeline.ForceLimits`): :meth:`violation` from each
     foot's resultant wrench, without building ``C``; ``C`` is built on first use, which only the bounded inverse
-    dynamics' QPs make (eq 15 within the limits, most frames, needs only the violation: measured 129 against ~20 us
-    a frame for the biped)."""
+    dynamics' QPs make (eq 15 within the limits, most frames, needs only the violation: for the biped, building the
+    limits went from 127 to 32 us a frame, and the check costs ~30)."""
 
     def __init__(self, layout: _Layout, R_all: np.ndarray, p_all: np.ndarray) -> None:
         self._lay, self._R, self._p = layout, R_all, p_all
@@ -177,8 +177,8 @@ class FrameForceLimits:
         R = self._R.tolist()
         w: list[float] = []
         for f in lay.feet:
-            if f.frame is None:
-                c = int(f.cols[0])
+            if f.frame is None:  # a point foot: its world force
+                c = f.point_cols[0]
                 w += lam[c:c + 3]
                 continue
             ox, oy, oz = p[f.frame]
