@@ -50,6 +50,7 @@ __all__ = [
     "moment_column",
     "source_token",
     "table",
+    "table_columns",
     "torque_column",
     "torques",
 ]
@@ -136,6 +137,12 @@ def table(joints: Sequence[str], feet: Sequence[str], batch: FrameBatch, result:
           moments_of: Sequence[str] | None = None) -> pd.DataFrame:
     """The table rows of one replayed batch (see the module docstring for the columns); ``moments_of``: the feet
     whose moments are columns (default: every foot of ``result.moments_Nm``)."""
+    return pd.DataFrame(table_columns(joints, feet, batch, result, moments_of))
+
+
+def table_columns(joints: Sequence[str], feet: Sequence[str], batch: FrameBatch, result: FrameResult,
+                  moments_of: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """:func:`table`'s columns, in its order, as the result's arrays (views; nothing copied)."""
     cols: dict[str, np.ndarray] = {name: getattr(result, name) for name in FRAME_COLUMNS}
     series = torques(batch, result)
     for j, joint in enumerate(joints):
@@ -158,4 +165,4 @@ def table(joints: Sequence[str], feet: Sequence[str], batch: FrameBatch, result:
         cols[JUMP_CLASS_COLUMN] = result.jumps.classes
     if result.feasibility is not None:
         cols.update(feasibility_columns(result.feasibility))
-    return pd.DataFrame(cols)
+    return cols

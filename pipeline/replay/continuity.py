@@ -12,7 +12,7 @@ from ..dynamics.checks import JumpThresholds, classify_jumps, frame_jumps
 from ..dynamics.decomposition import InverseDynamicsResult
 from ..dynamics.grouped import ContactFactorization
 from ..dynamics.svd import ContactDecomposition
-from .result import JumpEvent, Jumps
+from .result import JumpEvents, Jumps
 
 __all__ = ["Continuity"]
 
@@ -57,7 +57,7 @@ class Continuity:
         return Q_raw, np.where((np.arange(nv) < rank[:, None])[:, None, :], Q_can, 0.0)
 
     def step(self, t_ns: np.ndarray, set_keys: list[int], J_c: np.ndarray, res: InverseDynamicsResult,
-             dec: ContactDecomposition | ContactFactorization) -> tuple[Jumps, list[JumpEvent]]:
+             dec: ContactDecomposition | ContactFactorization) -> tuple[Jumps, JumpEvents]:
         """The jumps of one batch (``set_keys``: a hash of each frame's contact set) and their events."""
         F = len(t_ns)
         rank = np.asarray(res.rank)
@@ -82,15 +82,4 @@ class Continuity:
         jumps = Jumps(jumps.Q_raw, jumps.Q_canonical, jumps.P, jumps.tau_Nm, jumps.lambda_N, classes)
         self.prev = {"key": set_keys[-1], "rank": rank[-1], "Q_raw": Q_raw[-1], "Q_can": Q_can_c[-1],
                      "P": res.P[-1], "tau": res.tau[-1], "gf": res.generalized_contact_force[-1]}
-        return jumps, _events(t_ns, jumps)
-
-
-def _events(t_ns: np.ndarray, jumps: Jumps) -> list[JumpEvent]:
-    events: list[JumpEvent] = []
-    for i in (int(x) for x in np.flatnonzero(jumps.classes != "")):
-        events.append((int(t_ns[i]), str(jumps.classes[i]), {
-            "jump_Q_raw": float(np.nan_to_num(jumps.Q_raw[i])),
-            "jump_Q_canonical": float(np.nan_to_num(jumps.Q_canonical[i])),
-            "jump_P": float(np.nan_to_num(jumps.P[i])), "jump_tau_Nm": float(np.nan_to_num(jumps.tau_Nm[i])),
-            "jump_lambda_N": float(np.nan_to_num(jumps.lambda_N[i]))}))
-    return events
+        return jumps, JumpEvents.of(t_ns, jumps)

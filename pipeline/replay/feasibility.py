@@ -15,9 +15,10 @@ Also the ``feasible`` estimator's projection (:func:`project_estimate`), which u
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from array import array
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 
@@ -31,8 +32,8 @@ if TYPE_CHECKING:
     from .context import ReplayContext
     from .estimators import EstimatorInputs
 
-__all__ = ["FORCE_CHECKS", "LIMIT_CHECKS", "FeasibilityEpisodes", "FootFrames", "check_batch", "check_values",
-           "checked_sources", "foot_frames", "local_wrenches", "project_estimate"]
+__all__ = ["FORCE_CHECKS", "LIMIT_CHECKS", "FeasibilityEpisodes", "FeasibilityEvents", "FootFrames", "check_batch",
+           "check_values", "checked_sources", "foot_frames", "local_wrenches", "project_estimate"]
 
 FORCE_CHECKS = ("unilateral", "cone", "cop")  # per force source; margins in N, N, m
 LIMIT_CHECKS = ("torque", "velocity")  # worst |x| / limit over the joints
@@ -191,14 +192,57 @@ class _Open:
     where: str
 
 
+class FeasibilityEvents(Sequence[FeasibilityEvent]):
+    """The violation episodes of a replay, in start order, kept as arrays (start, end, frames, worst, which check
+    and where, 40 B an episode); a :data:`FeasibilityEvent` (``(start_ns, "infeasible:<check>", detail)``) is
+    built only when one is read."""
+
+    __slots__ = ("end_ns", "frames", "key", "keys", "names", "start_ns", "where", "worst")
+
+    def __init__(self, start_ns: np.ndarray, end_ns: np.ndarray, frames: np.ndarray, worst: np.ndarray,
+                 key: np.ndarray, where: np.ndarray, keys: Sequence[str], names: Sequence[str]) -> None:
+        self.start_ns, self.end_ns, self.frames, self.worst = start_ns, end_ns, frames, worst
+        self.key, self.where, self.keys, self.names = key, where, keys, names
+
+    def __len__(self) -> int:
+        return int(self.start_ns.shape[0])
+
+    @overload
+    def __getitem__(self, i: int) -> FeasibilityEvent: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> FeasibilityEvents: ...
+
+    def __getitem__(self, i: int | slice) -> FeasibilityEvent | FeasibilityEvents:
+        if isinstance(i, slice):
+            return FeasibilityEvents(self.start_ns[i], self.end_ns[i], self.frames[i], self.worst[i], self.key[i],
+                                     self.where[i], self.keys, self.names)
+        check, _, src = self.keys[int(self.key[i])].partition(":")
+        detail: dict[str, Any] = {"end_t_ns": int(self.end_ns[i]), "frames": int(self.frames[i]),
+                                  "worst": float(self.worst[i])}
+        detail["joint" if check in LIMIT_CHECKS else "foot"] = self.names[int(self.where[i])]
+        if src:
+            detail["source"] = src
+        return int(self.start_ns[i]), f"infeasible:{check}", detail
+
+    def __iter__(self) -> Iterator[FeasibilityEvent]:
+        for i in range(len(self)):
+            yield self[i]
+
+
 class FeasibilityEpisodes:
-    """One event per violation episode (consecutive violating frames of one check), across batches."""
+    """One event per violation episode (consecutive violating frames of one check), across batches; the closed
+    ones kept as typed arrays (:class:`FeasibilityEvents`), not as a dict each."""
 
     def __init__(self, ctx: ReplayContext) -> None:
         self.ctx = ctx
         self.open: dict[str, _Open] = {}
-        self.events: list[FeasibilityEvent] = []
         self.frames: dict[str, int] = {}
+        self._columns: dict[str, array[Any]] = {name: array(code) for name, code in
+                         (("start_ns", "q"), ("end_ns", "q"), ("frames", "q"), ("worst", "d"), ("key", "q"),
+                          ("where", "q"))}
+        self._keys: dict[str, int] = {}
+        self._names: dict[str, int] = {}
 
     def add(self, t_ns: np.ndarray, f: Feasibility) -> None:
         """The batch's violations: per check, its runs of violating frames (no loop over frames), each extending
@@ -229,14 +273,21 @@ class FeasibilityEpisodes:
 
     def _close(self, key: str) -> None:
         ep = self.open.pop(key)
-        check, _, src = key.partition(":")
-        detail: dict[str, Any] = {"end_t_ns": ep.end_ns, "frames": ep.frames, "worst": ep.worst}
-        detail["joint" if check in LIMIT_CHECKS else "foot"] = ep.where
-        if src:
-            detail["source"] = src
-        self.events.append((ep.start_ns, f"infeasible:{check}", detail))
+        c = self._columns
+        c["start_ns"].append(ep.start_ns)
+        c["end_ns"].append(ep.end_ns)
+        c["frames"].append(ep.frames)
+        c["worst"].append(ep.worst)
+        c["key"].append(self._keys.setdefault(key, len(self._keys)))
+        c["where"].append(self._names.setdefault(ep.where, len(self._names)))
 
-    def finish(self) -> list[FeasibilityEvent]:
+    def finish(self) -> FeasibilityEvents:
+        """Closes the open episodes; every episode, in start order."""
         for key in list(self.open):
             self._close(key)
-        return sorted(self.events, key=lambda e: e[0])
+        cols = {name: np.array(values, dtype=np.int64 if values.typecode == "q" else float)
+                for name, values in self._columns.items()}
+        order = np.argsort(cols["start_ns"], kind="stable")
+        return FeasibilityEvents(cols["start_ns"][order], cols["end_ns"][order], cols["frames"][order],
+                                 cols["worst"][order], cols["key"][order], cols["where"][order], list(self._keys),
+                                 list(self._names))

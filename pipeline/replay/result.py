@@ -3,12 +3,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 
-__all__ = ["JUMP_NAMES", "Feasibility", "FeasibilityEvent", "FrameResult", "JumpEvent", "Jumps"]
+__all__ = ["JUMP_NAMES", "Feasibility", "FeasibilityEvent", "FrameResult", "JumpEvent", "JumpEvents", "Jumps"]
 
 #: (t_ns, class, detail): a classified jump between two frames.
 JumpEvent = tuple[int, str, dict[str, Any]]
@@ -31,6 +32,61 @@ class Jumps:
     tau_Nm: np.ndarray  # eq-15 torque, N m
     lambda_N: np.ndarray  # J_C^T lambda (eq 17, pred), N
     classes: np.ndarray  # (F,) object: "", contact_switch, rank_change, q_only, unexplained
+
+
+class JumpEvents(Sequence[JumpEvent]):
+    """The jump events of a replay, kept as arrays: the stamp, the class and the :data:`JUMP_NAMES` values (NaN
+    stored as 0, as the events report them) of each frame whose jump is classified, 56 B an event (the class
+    names are shared); a :data:`JumpEvent` is built only when one is read.
+
+    A stepping log has about one event in 14 frames; as tuples of a dict and five floats they cost ~130 B each
+    in Python objects, scattered over the heap between the batches' arrays (a 10-minute log: ~20k events).
+    """
+
+    __slots__ = ("classes", "t_ns", "values")
+
+    def __init__(self, t_ns: np.ndarray, classes: np.ndarray, values: np.ndarray) -> None:
+        self.t_ns, self.classes, self.values = t_ns, classes, values
+
+    @classmethod
+    def of(cls, t_ns: np.ndarray, jumps: Jumps) -> JumpEvents:
+        """The events of a batch: its frames with a class."""
+        i = np.flatnonzero(jumps.classes != "")
+        values = np.nan_to_num(np.stack([getattr(jumps, name)[i] for name in JUMP_NAMES], axis=1)
+                               if i.size else np.zeros((0, len(JUMP_NAMES))))
+        return cls(np.asarray(t_ns, dtype=np.int64)[i], np.asarray(jumps.classes[i], dtype=object), values)
+
+    @classmethod
+    def empty(cls) -> JumpEvents:
+        return cls(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=object), np.zeros((0, len(JUMP_NAMES))))
+
+    @classmethod
+    def concat(cls, parts: Sequence[JumpEvents]) -> JumpEvents:
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return cls.empty()
+        return cls(np.concatenate([p.t_ns for p in parts]), np.concatenate([p.classes for p in parts]),
+                   np.concatenate([p.values for p in parts]))
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+    @overload
+    def __getitem__(self, i: int) -> JumpEvent: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> JumpEvents: ...
+
+    def __getitem__(self, i: int | slice) -> JumpEvent | JumpEvents:
+        if isinstance(i, slice):
+            return JumpEvents(self.t_ns[i], self.classes[i], self.values[i])
+        row = self.values[i].tolist()
+        return (int(self.t_ns[i]), str(self.classes[i]),
+                {f"jump_{name}": value for name, value in zip(JUMP_NAMES, row, strict=True)})
+
+    def __iter__(self) -> Iterator[JumpEvent]:
+        for i in range(len(self)):
+            yield self[i]
 
 
 @dataclass(frozen=True)
@@ -81,7 +137,7 @@ class FrameResult:
     forces_N: dict[str, np.ndarray] = field(default_factory=dict)
     force_error_N: dict[str, np.ndarray] = field(default_factory=dict)
     jumps: Jumps | None = None
-    jump_events: list[JumpEvent] = field(default_factory=list)
+    jump_events: JumpEvents = field(default_factory=JumpEvents.empty)
     moments_Nm: dict[str, np.ndarray] = field(default_factory=dict)
     tau_residual_Nm: np.ndarray | None = None  # (F, n) tau - tau_id (a robot's log with efforts)
     tau_model_residual_Nm: np.ndarray | None = None  # (F, n) the part of tau no dynamics-consistent torque has

@@ -26,7 +26,7 @@ from .context import ReplayContext
 from .continuity import Continuity
 from .estimators import context_spans
 from .feasibility import FeasibilityEpisodes
-from .result import FrameResult, JumpEvent
+from .result import FrameResult, JumpEvents
 from .sinks import OUTPUTS, Sink
 from .sources import open_source
 from .steps import replay_batch
@@ -54,7 +54,7 @@ class ReplayedBatch:
         return table(self.ctx.log.joint_names, self.ctx.feet, self.batch, self.result, self.ctx.moment_feet)
 
     @property
-    def jump_events(self) -> list[JumpEvent]:
+    def jump_events(self) -> JumpEvents:
         return self.result.jump_events
 
 
@@ -105,17 +105,17 @@ def replay(
     opened: list[Sink] = []
     try:
         opened += sinks(ctx)
-        jump_events: list[JumpEvent] = []
+        jump_events: list[JumpEvents] = []
         for out in replay_frames(source, config, (lambda k: progress(k, total)) if progress else None, ctx):
             acc.add(out.batch, out.result)
-            jump_events += out.result.jump_events
+            jump_events.append(out.result.jump_events)
             if out.result.feasibility is not None:
                 episodes.add(out.result.t_ns, out.result.feasibility)
             for sink in opened:
                 sink.add(out.batch, out.result)
         if acc.frames == 0:
             raise InputError(f"{source.context.source}: the log has no control frames to replay")
-        end = ReplayEnd(source.events(), jump_events, list(source.damage), episodes.finish())
+        end = ReplayEnd(source.events(), JumpEvents.concat(jump_events), list(source.damage), episodes.finish())
         summary = acc.summary(end)
         info = getattr(source, "info", None)
         if callable(info):  # a robot's log: what its replay used (topics, robot, base state, contacts)

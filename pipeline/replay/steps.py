@@ -28,7 +28,7 @@ from .context import ReplayContext
 from .continuity import Continuity
 from .estimators import EstimatorInputs, available, selected_sources
 from .feasibility import check_batch, checked_sources
-from .result import FrameResult, JumpEvent, Jumps
+from .result import FrameResult, JumpEvents, Jumps
 from .window import BatchWindow
 
 __all__ = ["ContactSets", "contact_sets", "replay_batch", "torque_residuals"]
@@ -189,7 +189,7 @@ def replay_batch(ctx: ReplayContext, window: BatchWindow, continuity: Continuity
     if batch.qdd_des is None and batch.tau is not None:
         residual, model_residual = torque_residuals(batch.tau, res)
     jumps: Jumps | None = None
-    events: list[JumpEvent] = []
+    events = JumpEvents.empty()
     if continuity is not None:
         set_hash = [hash(s) for s in sets.unique]
         jumps, events = continuity.step(batch.t_ns, [set_hash[i] for i in sets.set_of], fd.J_c, res, dec)

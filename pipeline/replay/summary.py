@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,7 +17,7 @@ from ..io.source import FrameBatch
 from .context import ReplayContext
 from .estimators import feasible_base, selected_sources
 from .feasibility import LIMIT_CHECKS, check_values, checked_sources
-from .result import Feasibility, FeasibilityEvent, FrameResult, JumpEvent
+from .result import Feasibility, FeasibilityEvent, FrameResult, JumpEvent, JumpEvents
 
 __all__ = ["ReplayEnd", "SummaryAccumulator", "format_summary", "json_default"]
 
@@ -53,9 +53,9 @@ class ReplayEnd:
     """What is known once every frame is replayed: the log's events, the jump events, the log's damage."""
 
     log_events: list[Event] = field(default_factory=list)
-    jump_events: list[JumpEvent] = field(default_factory=list)
+    jump_events: Sequence[JumpEvent] = field(default_factory=JumpEvents.empty)
     damage: list[str] = field(default_factory=list)
-    feasibility_events: list[FeasibilityEvent] = field(default_factory=list)
+    feasibility_events: Sequence[FeasibilityEvent] = field(default_factory=list)
 
     def all_events(self) -> list[tuple[int, str, dict[str, Any]]]:
         """Log events, jump events (``jump:<class>``) and violation episodes (``infeasible:<check>``), in time

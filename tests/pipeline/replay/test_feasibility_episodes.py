@@ -16,7 +16,26 @@ JOINTS = ["hip", "knee", "ankle"]
 
 
 class _FrameByFrame(FeasibilityEpisodes):
-    """The walk over frames the vectorized add replaced (the reference)."""
+    """The walk over frames the vectorized add replaced, and the tuple-and-dict events the arrays of
+    :class:`FeasibilityEvents` replaced (the reference)."""
+
+    def __init__(self, ctx: Any) -> None:
+        super().__init__(ctx)
+        self.events: list[Any] = []
+
+    def _close(self, key: str) -> None:
+        ep = self.open.pop(key)
+        check, _, src = key.partition(":")
+        detail: dict[str, Any] = {"end_t_ns": ep.end_ns, "frames": ep.frames, "worst": ep.worst}
+        detail["joint" if check in LIMIT_CHECKS else "foot"] = ep.where
+        if src:
+            detail["source"] = src
+        self.events.append((ep.start_ns, f"infeasible:{check}", detail))
+
+    def finish(self) -> Any:
+        for key in list(self.open):
+            self._close(key)
+        return sorted(self.events, key=lambda e: e[0])
 
     def add(self, t_ns: np.ndarray, f: Feasibility) -> None:
         from pipeline.replay.feasibility import _Open
@@ -86,7 +105,9 @@ def test_episodes_equal_the_frame_by_frame_walk() -> None:
     for seed in range(20):
         ours, ours_frames = _events(FeasibilityEpisodes, seed)
         ref, ref_frames = _events(_FrameByFrame, seed)
-        assert _same(ours, ref), seed
+        assert _same(list(ours), ref), seed
+        assert _same(list(ours[2:9]), ref[2:9]) and (not ref or _same([ours[-1]], [ref[-1]])), seed
+        assert [list(map(type, e[2].values())) for e in ours] == [list(map(type, e[2].values())) for e in ref]
         assert ours_frames == ref_frames
         n_events += len(ref)
     assert n_events > 200  # the batches made many episodes, some across boundaries, with NaN and tied worsts

@@ -93,8 +93,10 @@ def test_batch_size_does_not_change_the_table(logs):
 
 
 def test_table_file_gathers_batches_into_row_groups(logs, tmp_path, monkeypatch):
-    """The Parquet table holds batches of 37 frames in row groups of at least ROW_GROUP_ROWS rows (the writer's
-    metadata grows by row group, not by frame), and the file reads back as the replayed batches' table."""
+    """The Parquet table holds batches of 37 frames in row groups of ROW_GROUP_ROWS rows, a batch split where a
+    row group fills (the writer's metadata grows by row group, not by frame), and the file reads back as the
+    replayed batches' table: the same dtypes and pandas metadata ``from_pandas`` gives, NaN stored as null."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     from pipeline.replay import sinks
@@ -105,10 +107,26 @@ def test_table_file_gathers_batches_into_row_groups(logs, tmp_path, monkeypatch)
     run_replay(log, ReplayConfig(batch_frames=37), table=out)
     meta = pq.ParquetFile(out).metadata
     sizes = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
-    assert sizes == [333, 333, 333, 2]  # 9 batches of 37 each, the rest at the close
+    assert sizes == [300, 300, 300, 101]  # 1001 frames: full row groups, the rest at the close
     expected = pd.concat([b.table for b in replay_frames(open_log(log), ReplayConfig(batch_frames=37))],
                          ignore_index=True)
     pd.testing.assert_frame_equal(pd.read_parquet(out), expected)
+    assert pq.ParquetFile(out).schema_arrow.equals(pa.Schema.from_pandas(expected, preserve_index=False),
+                                                   check_metadata=True)
+    stored = pq.read_table(out)
+    nan_columns = [c for c in expected.columns if expected[c].dtype == float and expected[c].isna().any()]
+    assert nan_columns  # the stepping log has NaN jumps (dependent rows) and no truth
+    for c in nan_columns:
+        assert stored.column(c).null_count == int(expected[c].isna().sum()), c
+    # dictionaries for the integer and string columns, none for the floats (their values are mostly distinct);
+    # Parquet writes booleans bit-packed, never with a dictionary
+    chunks = {meta.row_group(0).column(i).path_in_schema: meta.row_group(0).column(i).encodings
+              for i in range(meta.num_columns)}
+    kinds = {c: expected[c].dtype.kind for c in chunks}
+    assert {k for k in kinds.values()} >= {"f", "i", "b"}
+    for c, encodings in chunks.items():
+        if kinds[c] != "b":
+            assert ("RLE_DICTIONARY" in encodings) == (kinds[c] != "f"), (c, encodings)
 
 
 def test_contact_switches_are_the_only_torque_jumps(logs):
