@@ -16,7 +16,7 @@ Also the ``feasible`` estimator's projection (:func:`project_estimate`), which u
 from __future__ import annotations
 
 from array import array
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, overload
 
@@ -26,7 +26,7 @@ from ..dynamics.feasibility import FeasibilityTolerances, cop_margin, friction_m
 from ..dynamics.projection import project_wrenches
 from ..io.source import FrameBatch
 from .estimators import feasible_base
-from .result import Feasibility, FeasibilityEvent
+from .result import EventArrays, Feasibility, FeasibilityEvent
 
 if TYPE_CHECKING:
     from .context import ReplayContext
@@ -192,7 +192,7 @@ class _Open:
     where: str
 
 
-class FeasibilityEvents(Sequence[FeasibilityEvent]):
+class FeasibilityEvents(EventArrays):
     """The violation episodes of a replay, in start order, kept as arrays (start, end, frames, worst, which check
     and where, 40 B an episode); a :data:`FeasibilityEvent` (``(start_ns, "infeasible:<check>", detail)``) is
     built only when one is read."""
@@ -225,9 +225,6 @@ class FeasibilityEvents(Sequence[FeasibilityEvent]):
             detail["source"] = src
         return int(self.start_ns[i]), f"infeasible:{check}", detail
 
-    def __iter__(self) -> Iterator[FeasibilityEvent]:
-        for i in range(len(self)):
-            yield self[i]
 
 
 class FeasibilityEpisodes:

@@ -9,7 +9,8 @@ from typing import Any, overload
 
 import numpy as np
 
-__all__ = ["JUMP_NAMES", "Feasibility", "FeasibilityEvent", "FrameResult", "JumpEvent", "JumpEvents", "Jumps"]
+__all__ = ["JUMP_NAMES", "EventArrays", "Feasibility", "FeasibilityEvent", "FrameResult", "JumpEvent", "JumpEvents",
+           "Jumps"]
 
 #: (t_ns, class, detail): a classified jump between two frames.
 JumpEvent = tuple[int, str, dict[str, Any]]
@@ -34,7 +35,28 @@ class Jumps:
     classes: np.ndarray  # (F,) object: "", contact_switch, rank_change, q_only, unexplained
 
 
-class JumpEvents(Sequence[JumpEvent]):
+class EventArrays(Sequence[tuple[int, str, dict[str, Any]]]):
+    """Events kept as arrays (:class:`JumpEvents`, :class:`~.feasibility.FeasibilityEvents`): a ``Sequence`` whose
+    items (``(t_ns, kind, detail)``) are built when read; equal to the list of the same events."""
+
+    __slots__ = ()
+
+    def __iter__(self) -> Iterator[tuple[int, str, dict[str, Any]]]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, EventArrays | list | tuple):
+            return list(self) == list(other)
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({len(self)} events)"
+
+
+class JumpEvents(EventArrays):
     """The jump events of a replay, kept as arrays: the stamp, the class and the :data:`JUMP_NAMES` values (NaN
     stored as 0, as the events report them) of each frame whose jump is classified, 56 B an event (the class
     names are shared); a :data:`JumpEvent` is built only when one is read.
@@ -84,9 +106,6 @@ class JumpEvents(Sequence[JumpEvent]):
         return (int(self.t_ns[i]), str(self.classes[i]),
                 {f"jump_{name}": value for name, value in zip(JUMP_NAMES, row, strict=True)})
 
-    def __iter__(self) -> Iterator[JumpEvent]:
-        for i in range(len(self)):
-            yield self[i]
 
 
 @dataclass(frozen=True)

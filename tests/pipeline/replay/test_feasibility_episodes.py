@@ -108,6 +108,8 @@ def test_episodes_equal_the_frame_by_frame_walk() -> None:
         assert _same(list(ours), ref), seed
         assert _same(list(ours[2:9]), ref[2:9]) and (not ref or _same([ours[-1]], [ref[-1]])), seed
         assert [list(map(type, e[2].values())) for e in ours] == [list(map(type, e[2].values())) for e in ref]
+        assert ours[:0] == [] and (ours == ref) == (list(ours) == ref)
+        assert repr(ours) == f"FeasibilityEvents({len(ref)} events)"
         assert ours_frames == ref_frames
         n_events += len(ref)
     assert n_events > 200  # the batches made many episodes, some across boundaries, with NaN and tied worsts

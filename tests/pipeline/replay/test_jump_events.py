@@ -53,3 +53,5 @@ def test_jump_events_read_back_as_the_per_event_tuples() -> None:
     assert list(whole[:10]) == reference[:10] and list(whole[40:1000]) == reference[40:1000]
     assert whole[3] == reference[3] and whole[-1] == reference[-1]
     assert list(JumpEvents.concat([])) == [] and len(JumpEvents.empty()) == 0
+    assert whole == reference and whole[:5] == JumpEvents.concat(parts)[:5] and whole != reference[:-1]
+    assert JumpEvents.empty() == [] and not JumpEvents.empty() and repr(whole) == f"JumpEvents({len(reference)} events)"
