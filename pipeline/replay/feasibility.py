@@ -18,7 +18,7 @@ from __future__ import annotations
 from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, overload
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -207,16 +207,11 @@ class FeasibilityEvents(EventArrays):
     def __len__(self) -> int:
         return int(self.start_ns.shape[0])
 
-    @overload
-    def __getitem__(self, i: int) -> FeasibilityEvent: ...
+    def _select(self, s: slice) -> FeasibilityEvents:
+        return FeasibilityEvents(self.start_ns[s], self.end_ns[s], self.frames[s], self.worst[s], self.key[s],
+                                 self.where[s], self.keys, self.names)
 
-    @overload
-    def __getitem__(self, i: slice) -> FeasibilityEvents: ...
-
-    def __getitem__(self, i: int | slice) -> FeasibilityEvent | FeasibilityEvents:
-        if isinstance(i, slice):
-            return FeasibilityEvents(self.start_ns[i], self.end_ns[i], self.frames[i], self.worst[i], self.key[i],
-                                     self.where[i], self.keys, self.names)
+    def _event(self, i: int) -> FeasibilityEvent:
         check, _, src = self.keys[int(self.key[i])].partition(":")
         detail: dict[str, Any] = {"end_t_ns": int(self.end_ns[i]), "frames": int(self.frames[i]),
                                   "worst": float(self.worst[i])}
@@ -224,7 +219,6 @@ class FeasibilityEvents(EventArrays):
         if src:
             detail["source"] = src
         return int(self.start_ns[i]), f"infeasible:{check}", detail
-
 
 
 class FeasibilityEpisodes:
@@ -282,8 +276,7 @@ class FeasibilityEpisodes:
         """Closes the open episodes; every episode, in start order."""
         for key in list(self.open):
             self._close(key)
-        cols = {name: np.array(values, dtype=np.int64 if values.typecode == "q" else float)
-                for name, values in self._columns.items()}
+        cols = {name: np.array(values) for name, values in self._columns.items()}  # int64 ("q"), float64 ("d")
         order = np.argsort(cols["start_ns"], kind="stable")
         return FeasibilityEvents(cols["start_ns"][order], cols["end_ns"][order], cols["frames"][order],
                                  cols["worst"][order], cols["key"][order], cols["where"][order], list(self._keys),

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, overload
+from typing import Any, Self, overload
 
 import numpy as np
 
@@ -41,6 +41,21 @@ class EventArrays(Sequence[tuple[int, str, dict[str, Any]]]):
 
     __slots__ = ()
 
+    def _event(self, i: int) -> tuple[int, str, dict[str, Any]]:
+        raise NotImplementedError
+
+    def _select(self, s: slice) -> Self:
+        raise NotImplementedError
+
+    @overload
+    def __getitem__(self, i: int) -> tuple[int, str, dict[str, Any]]: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> Self: ...
+
+    def __getitem__(self, i: int | slice) -> tuple[int, str, dict[str, Any]] | Self:
+        return self._select(i) if isinstance(i, slice) else self._event(i)
+
     def __iter__(self) -> Iterator[tuple[int, str, dict[str, Any]]]:
         for i in range(len(self)):
             yield self[i]
@@ -74,8 +89,7 @@ class JumpEvents(EventArrays):
     def of(cls, t_ns: np.ndarray, jumps: Jumps) -> JumpEvents:
         """The events of a batch: its frames with a class."""
         i = np.flatnonzero(jumps.classes != "")
-        values = np.nan_to_num(np.stack([getattr(jumps, name)[i] for name in JUMP_NAMES], axis=1)
-                               if i.size else np.zeros((0, len(JUMP_NAMES))))
+        values = np.nan_to_num(np.stack([getattr(jumps, name)[i] for name in JUMP_NAMES], axis=1))
         return cls(np.asarray(t_ns, dtype=np.int64)[i], np.asarray(jumps.classes[i], dtype=object), values)
 
     @classmethod
@@ -84,7 +98,6 @@ class JumpEvents(EventArrays):
 
     @classmethod
     def concat(cls, parts: Sequence[JumpEvents]) -> JumpEvents:
-        parts = [p for p in parts if len(p)]
         if not parts:
             return cls.empty()
         return cls(np.concatenate([p.t_ns for p in parts]), np.concatenate([p.classes for p in parts]),
@@ -93,19 +106,13 @@ class JumpEvents(EventArrays):
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
 
-    @overload
-    def __getitem__(self, i: int) -> JumpEvent: ...
+    def _select(self, s: slice) -> JumpEvents:
+        return JumpEvents(self.t_ns[s], self.classes[s], self.values[s])
 
-    @overload
-    def __getitem__(self, i: slice) -> JumpEvents: ...
-
-    def __getitem__(self, i: int | slice) -> JumpEvent | JumpEvents:
-        if isinstance(i, slice):
-            return JumpEvents(self.t_ns[i], self.classes[i], self.values[i])
+    def _event(self, i: int) -> JumpEvent:
         row = self.values[i].tolist()
         return (int(self.t_ns[i]), str(self.classes[i]),
                 {f"jump_{name}": value for name, value in zip(JUMP_NAMES, row, strict=True)})
-
 
 
 @dataclass(frozen=True)
