@@ -22,10 +22,10 @@ help:
 	@echo "make bench   - speed ratios measured in one run (inverse_dynamics batched vs loop, log I/O, recording cost)"
 	@echo "make evaluate  - record (or reuse) the full-length logs, replay them: out/evaluation/results.{json,md} + figures"
 	@echo "make notebooks - execute notebooks/*.ipynb headless against out/evaluation (copies with outputs in out/evaluation/notebooks)"
-	@echo "make clean   - remove .venv, out/ and the built kernels (logs/ stays)"
+	@echo "make clean   - remove .venv, out/ and the built extensions (logs/ stays)"
 
-# the compiled kernels (pipeline/dynamics/_kernels.c) are built by the install: a changed source reinstalls
-$(STAMP): pyproject.toml pipeline/dynamics/_kernels.c
+# the compiled extensions (setup.py) are built by the install: a changed source reinstalls
+$(STAMP): pyproject.toml setup.py pipeline/io/_scan.c pipeline/dynamics/_kernels.c pipeline/robot/_model_pass.cpp
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@# uv (pinned) installs the same pinned versions as pip in ~5 s instead of ~70-100 s (the README's Commands);
@@ -70,7 +70,7 @@ fuzz: $(STAMP)
 	FBID_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -s -p no:cacheprovider tests/pipeline/test_reliability.py -k fuzz
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check pipeline sims tests
+	$(VENV)/bin/ruff check pipeline sims tests setup.py
 	$(VENV)/bin/mypy pipeline
 
 record: $(STAMP)
@@ -116,4 +116,4 @@ notebooks: $(STAMP)
 	$(PY) -m sims.evaluation --notebooks-only --logs $(LOGS) --out $(OUT)/evaluation
 
 clean:
-	rm -rf $(VENV) $(OUT) build pipeline/dynamics/_kernels.*.so
+	rm -rf $(VENV) $(OUT) build pipeline/dynamics/_kernels.*.so pipeline/robot/_model_pass.*.so pipeline/io/_scan.*.so

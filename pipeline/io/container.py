@@ -15,9 +15,10 @@ file, the byte offset and what was lost (:attr:`McapFile.damage` keeps the list)
   :data:`MAX_CHUNK_BYTES`) is skipped with the time range lost. Decompression is ours for that guard: the
   library decompresses to the declared size, which a hostile size would allocate.
 
-Inside a decompressed chunk, :func:`gather` collects the payloads of a few channels by scanning record heads:
-the library's ``breakup_chunk`` builds a Python object per message (measured 6.3x slower on a 512 KiB chunk of a
-biped log, see ``make bench``). Memory is bounded by one chunk.
+Inside a decompressed chunk, :func:`gather` collects the payloads of a few channels from the record heads, read by a
+compiled pass (:func:`record_heads`): the library's ``breakup_chunk`` builds a Python object per message (measured
+6.3x slower on a 512 KiB chunk of a biped log than our earlier Python loop over the heads, see ``make bench``).
+Memory is bounded by one chunk.
 """
 
 from __future__ import annotations
@@ -29,8 +30,9 @@ import warnings
 import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import IO, Any, cast
+from typing import IO, Any, NamedTuple, cast
 
+import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -41,8 +43,10 @@ from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
 from ..errors import InputError, LogDamageWarning, LogFormatError
+from . import _scan
 
-__all__ = ["MAX_CHUNK_BYTES", "MCAP_MAGIC", "ChunkData", "McapFile", "gather"]
+__all__ = ["MAX_CHUNK_BYTES", "MCAP_MAGIC", "ChunkData", "McapFile", "RecordHeads", "gather", "record_heads",
+           "register_records"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # The largest uncompressed chunk the reader accepts: LogWriter writes 512 KiB; other writers use a few MiB.
@@ -50,8 +54,6 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_BYTES = 256 * 1024 * 1024
 
 _HEAD = struct.Struct("<BQ")  # opcode, record length
-_RECORD_HEAD = struct.Struct("<BQH")  # opcode, record length, first 2 content bytes (a message's channel id)
-_U64 = struct.Struct("<Q")
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length (20), summary_start, summary_offset_start, summary_crc
 _MESSAGE_DATA_OFFSET = 9 + 2 + 4 + 8 + 8  # record head, channel id, sequence, log_time, publish_time
 #: What the library may raise on a damaged record (its own errors, and struct/codec errors of its parsers).
@@ -392,30 +394,59 @@ def _stream_reader(f: _RecordBounded, limit: int) -> Iterator[Any]:
                              record_size_limit=limit).records)
 
 
+class RecordHeads(NamedTuple):
+    """The records of a decompressed chunk, in file order: opcode, start and end byte, the first two content bytes
+    (a message's channel id) and a message's log time (0 for other records); ``problem`` says why the records do not
+    tile the chunk (None: they do), the records before the damaged one being those listed."""
+
+    op: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    cid: np.ndarray
+    t: np.ndarray
+    problem: str | None
+
+
+def record_heads(buf: bytes) -> RecordHeads:
+    """The record heads of one decompressed chunk in one compiled pass (``_scan.c``; a Python loop cost ~1 us a
+    record). A record cut short before its head (or a message before its log time) ends the list with
+    ``problem`` set; a record running past the chunk's end is listed with its end clipped, then ``problem``."""
+    cap = len(buf) // 9 + 1  # a record takes 9 bytes at least; the pages of the unused room are never touched
+    op = np.empty(cap, dtype=np.uint8)
+    start, end, cid = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
+    t = np.empty(cap, dtype=np.uint64)
+    k, status, at = _scan.record_heads(buf, op, start, end, cid, t)
+    problem = None
+    if status == 1:
+        problem = f"a chunk ends inside a record (the record at byte {at} of its {len(buf)} is cut short)"
+    elif status == 2:
+        problem = "a chunk's last record runs past the chunk's end"
+    return RecordHeads(op[:k], start[:k], end[:k], cid[:k], t[:k], problem)
+
+
+def register_records(buf: bytes, heads: RecordHeads, source: str, register: Callable[[int, bytes], None]) -> None:
+    """Pass the chunk's Schema and Channel records to ``register(opcode, record bytes)`` in file order, then raise
+    :class:`LogFormatError` if its records do not tile it."""
+    op = heads.op
+    for i in np.flatnonzero((op == Opcode.CHANNEL) | (op == Opcode.SCHEMA)).tolist():
+        register(int(op[i]), buf[int(heads.start[i]) + 9 : int(heads.end[i])])
+    if heads.problem is not None:
+        raise LogFormatError(f"{source}: {heads.problem}")
+
+
 def gather(buf: bytes, channel_ids: set[int], source: str,
            register: Callable[[int, bytes], None]) -> dict[int, tuple[list[int], list[bytes]]]:
     """The log times and payloads of the messages of ``channel_ids`` in one decompressed chunk, in file order.
 
-    Scans the record heads (the hot loop of the reader); Schema and Channel records inside the chunk are passed
+    Scans the record heads (:func:`record_heads`); Schema and Channel records inside the chunk are passed
     to ``register(opcode, record bytes)``. A chunk whose records do not tile it is a :class:`LogFormatError`.
     """
-    out: dict[int, tuple[list[int], list[bytes]]] = {cid: ([], []) for cid in channel_ids}
-    unpack, unpack_t = _RECORD_HEAD.unpack_from, _U64.unpack_from
-    pos, end = 0, len(buf)
-    try:
-        while pos < end:
-            op, length, cid = unpack(buf, pos)
-            nxt = pos + 9 + length
-            if op == Opcode.MESSAGE:
-                lists = out.get(cid)
-                if lists is not None:
-                    lists[0].append(unpack_t(buf, pos + 15)[0])
-                    lists[1].append(buf[pos + _MESSAGE_DATA_OFFSET : nxt])
-            elif op == Opcode.CHANNEL or op == Opcode.SCHEMA:
-                register(op, buf[pos + 9 : nxt])
-            pos = nxt
-    except struct.error as err:
-        raise LogFormatError(f"{source}: a chunk ends inside a record: {err}") from err
-    if pos != end:
-        raise LogFormatError(f"{source}: a chunk's last record runs past the chunk's end")
+    heads = record_heads(buf)
+    register_records(buf, heads, source, register)
+    out: dict[int, tuple[list[int], list[bytes]]] = {}
+    message = heads.op == Opcode.MESSAGE
+    for c in channel_ids:
+        idx = np.flatnonzero(message & (heads.cid == c))
+        starts = (heads.start[idx] + _MESSAGE_DATA_OFFSET).tolist()
+        out[c] = (heads.t[idx].tolist(), [buf[a:b] for a, b in zip(starts, heads.end[idx].tolist(), strict=True)])
     return out

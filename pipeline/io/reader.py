@@ -31,7 +31,7 @@ from mcap.summary import Summary
 
 from ..errors import InputError, LogFormatError, MissingChannelError
 from .cdr import NS_PER_S, Layout, decode_event, layouts
-from .container import McapFile, close_on_error, gather
+from .container import McapFile, close_on_error, gather, record_heads, register_records
 from .schema import CHANNELS, MESSAGE_ENCODING, METADATA_NAME, URDF_ATTACHMENT, LogHeader, Topic
 
 __all__ = ["ChannelInfo", "ControlBatch", "Event", "LogReader", "StampedDecoder", "TruthBatch", "open_log"]
@@ -401,27 +401,15 @@ class LogReader:
 
 def _count(buf: bytes, counts: dict[int, list[int]], register: Callable[[int, bytes], None], source: str) -> None:
     """Count the messages per channel of a chunk (``counts[id] = [count, first log_time, last log_time]``)."""
-    unpack, unpack_t = struct.Struct("<BQH").unpack_from, struct.Struct("<Q").unpack_from
-    pos, end = 0, len(buf)
-    try:
-        while pos < end:
-            op, length, cid = unpack(buf, pos)
-            if op == Opcode.MESSAGE:
-                (t,) = unpack_t(buf, pos + 15)
-                c = counts.get(cid)
-                if c is None:
-                    counts[cid] = [1, t, t]
-                else:
-                    c[0] += 1
-                    c[1] = min(c[1], t)
-                    c[2] = max(c[2], t)
-            elif op == Opcode.CHANNEL or op == Opcode.SCHEMA:
-                register(op, buf[pos + 9 : pos + 9 + length])
-            pos += 9 + length
-    except struct.error as err:
-        raise LogFormatError(f"{source}: a chunk ends inside a record: {err}") from err
-    if pos != end:
-        raise LogFormatError(f"{source}: a chunk's last record runs past the chunk's end")
+    heads = record_heads(buf)
+    register_records(buf, heads, source, register)
+    message = heads.op == Opcode.MESSAGE
+    cid, t = heads.cid[message], heads.t[message]
+    for c in np.unique(cid).tolist():
+        tc = t[cid == c]
+        n, lo, hi = int(tc.size), int(tc.min()), int(tc.max())
+        old = counts.get(c)
+        counts[c] = [n, lo, hi] if old is None else [old[0] + n, min(old[1], lo), max(old[2], hi)]
 
 
 def check_batch_frames(batch_frames: int) -> None:

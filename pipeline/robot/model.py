@@ -41,6 +41,7 @@ import pinocchio as pin
 from ..errors import InputError, ModelError, UnknownNameError
 from .inertias import BodyInertia, apply_body_inertias
 from .levers import JointRows, lever_rows
+from .passes import ModelPasses, frame_terms
 
 __all__ = ["Contact", "FrameDynamics", "RobotModel"]
 
@@ -162,6 +163,9 @@ class RobotModel:
 
     def __post_init__(self) -> None:
         self._data = self.model.createData()
+        self._passes: ModelPasses | None = None  # made at the first batched pass, with a Data of its own
+        # per contact set: its frame ids, its contacts' rows and their sum
+        self._frame_tables: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray, int]] = {}
         # q, joint -> slot and oMi (F, joints, 4, 4) of the last 4 batch_dynamics calls (frame_rotations reuses them)
         self._poses: list[tuple[np.ndarray, dict[int, int], np.ndarray]] = []
 
@@ -234,7 +238,9 @@ class RobotModel:
             pin.Frame(contact.name, pf.parentJoint, parent, placement, pin.FrameType.OP_FRAME)
         )
         self._data = self.model.createData()
+        self._passes = None
         self._rows_cache.clear()
+        self._frame_tables.clear()
         self.contacts[contact.name] = contact
         self._frame_ids[contact.name] = fid
 
@@ -400,26 +406,19 @@ class RobotModel:
                 d[at, row : row + 3] = db
                 row += 3
 
-    @staticmethod
-    def _lower(n: int, _cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}) -> tuple[np.ndarray, np.ndarray]:  # noqa: B006
-        idx = _cache.get(n)
-        if idx is None:
-            idx = _cache[n] = np.tril_indices(n, -1)
-        return idx
-
     def frame_dynamics(self, q: np.ndarray, v: np.ndarray, names: Sequence[str]) -> FrameDynamics:
         """``M``, ``h``, ``J_C`` and ``Jdot_C v`` of one state, sharing Pinocchio's passes."""
         q, v = self.check_state(q, v)
-        self._contacts_known(names)
-        model, data = self.model, self._data
-        M = pin.crba(model, data, q)
-        lower = self._lower(M.shape[0])
-        M[lower] = M.T[lower]  # pin 4.1 returns it symmetric; older versions fill only the upper part
-        h = np.array(pin.nonLinearEffects(model, data, q, v))
-        pin.forwardKinematics(model, data, q, v, np.zeros(self.nv))
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        return FrameDynamics(M, h, self._stack_jacobian(names), self._stack_drift(names))
+        key = tuple(names)
+        table = self._frame_tables.get(key)
+        if table is None:
+            self._contacts_known(key)
+            rows = [self.contacts[n].rows for n in key]
+            table = self._frame_tables[key] = (np.array([self._frame_ids[n] for n in key], dtype=np.int64),
+                                               np.array(rows, dtype=np.int64), sum(rows))
+        # crba, nonLinearEffects, forwardKinematics, computeJointJacobians, updateFramePlacements and the frames'
+        # Jacobians and drifts, compiled, on self._data (the getters that read it after see the same state)
+        return FrameDynamics(*frame_terms(self.model, self._data, q, v, *table))
 
     def batch_dynamics(
         self, q: np.ndarray, v: np.ndarray, names: Sequence[str] | Sequence[Sequence[str]]
@@ -447,30 +446,14 @@ class RobotModel:
             self._contacts_known(key)
         m_max = max((self.contact_rows(key) for key in frames_of), default=0)
         nv = self.nv
-        M = np.empty((F, nv, nv))
-        h = np.empty((F, nv))
         J = np.zeros((F, m_max, nv))
         d = np.zeros((F, m_max))
-        model, data = self.model, self._data
         # the joints that carry the contacts of any set: one placement and one drift each per frame (see .levers)
         used = sorted({n for key in frames_of for n in key})
         placed = [self._frame_joint(n) for n in used]
         joints = sorted({j for j, _ in placed})
-        Jw = np.empty((F, 6, nv))
-        H = np.empty((F, len(joints), 4, 4))
-        A = np.empty((F, len(joints), 6))
-        M_view, h_view, J_view = data.M, data.nle, data.J  # numpy views of the Data's own storage
-        oMi, acc = data.oMi, data.a
-        for i in range(F):
-            # one pass: forward kinematics with v and zero qdd (data.a is the drift), M, h, joint Jacobians
-            pin.computeAllTerms(model, data, q[i], v[i])
-            M[i] = M_view
-            h[i] = h_view
-            if joints:
-                Jw[i] = J_view
-                for js, j in enumerate(joints):
-                    H[i, js] = oMi[j].homogeneous
-                    A[i, js] = acc[j].vector
+        # one computeAllTerms a frame (forward kinematics with v and zero qdd: data.a is the drift), compiled
+        M, h, Jw, H, A = self.passes.terms(q, v, joints, jacobians=bool(joints))
         if F <= _POSES_MAX_FRAMES:  # for frame_rotations of the same frames (a replay's batch), memory bounded
             self._poses = [(q.copy(), {j: s for s, j in enumerate(joints)}, H), *self._poses[:3]]
         rows: dict[str, tuple[JointRows, int]] = {}  # contact -> its joint's rows and its index among them
@@ -480,9 +463,14 @@ class RobotModel:
             rows.update({n: (jr, c) for c, (n, _) in enumerate(on_j)})
         for key, frames in frames_of.items():
             self._place_rows(J, d, key, frames, F, rows)
-        lower = self._lower(nv)
-        M[:, lower[0], lower[1]] = M[:, lower[1], lower[0]]  # pin 4.1 fills both halves; older ones the upper
         return FrameDynamics(M, h, J, d)
+
+    @property
+    def passes(self) -> ModelPasses:
+        """The compiled batched passes over this model (:mod:`.passes`)."""
+        if self._passes is None:
+            self._passes = ModelPasses(self.model)
+        return self._passes
 
     def _check_states(self, q: np.ndarray, v: np.ndarray) -> None:
         """:meth:`check_state` on ``q (F, nq)``, ``v (F, nv)`` at once (the first bad frame raises)."""
@@ -504,13 +492,7 @@ class RobotModel:
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
         self._check_states(q, v)
-        C = np.empty((q.shape[0], self.nv, self.nv))
-        model, data = self.model, self._data
-        C_view = data.C  # a numpy view of the Data's own storage, filled by each call
-        for i in range(q.shape[0]):
-            pin.computeCoriolisMatrix(model, data, q[i], v[i])
-            C[i] = C_view
-        return np.einsum("fij,fj->fi", C, v), np.einsum("fji,fj->fi", C, v)
+        return self.passes.coriolis(q, v)
 
     def frame_rotations(self, q: np.ndarray, names: Sequence[str]) -> np.ndarray:
         """World rotations ``(F, len(names), 3, 3)`` of the contacts or frames ``names`` over ``q (F, nq)`` (from the
