@@ -5,8 +5,8 @@
    evaluation that precedes it;
 2. replay end to end on a log (default ``logs/biped_stepping_pdff.mcap``): frames/s of
    :func:`pipeline.replay.replay_frames` (all checks), without the jump checks, and of a straightforward
-   per-frame loop (per-message CDR decode with ``mcap_ros2``, per-frame Pinocchio, per-frame numpy QR
-   eq 15 and eq 17 only);
+   per-frame loop (per-message CDR decode with ``mcap_ros2``, per-frame Pinocchio calls from Python, per-frame numpy
+   QR eq 15 and eq 17 only);
 3. peak memory (max RSS of a fresh process) replaying a 1-minute and a 10-minute log made by tiling
    that log's frames: it must not grow with the log length; and ``fbid batch`` on copies of the log with 2
    workers vs 1 (:func:`benchmark_workers`);
@@ -18,7 +18,8 @@
    :mod:`pipeline.io`;
 6. threads (:func:`benchmark_threads`): the same work in two threads vs twice in turn, for the Pinocchio pass a
    frame needs, numpy's batched LAPACK and a compiled kernel: whether a thread per core could share one replay's work;
-7. the compiled kernels (:func:`benchmark_kernels`) against the numpy code they replaced.
+7. the compiled kernels (:func:`benchmark_kernels`) against the numpy code they replaced, and the compiled model
+   passes (:mod:`pipeline.robot.passes`) against the per-frame Python calls of pin's bindings they replaced.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from .io.cdr import NS_PER_S
 from .io.reader import open_log
 from .io.schema import LogHeader
 from .io.writer import LogWriter
+from .robot.passes import ModelPasses, frame_terms, reference_coriolis, reference_frame_terms, reference_terms
 from .robot.spec import RobotSpec
 
 ROBOT_JSON = Path(__file__).resolve().parent.parent / "sims" / "robots" / "biped.json"
@@ -122,6 +124,17 @@ def benchmark_kernels(spec: RobotSpec, frames: int = 2000, repeats: int = 3,
     pair("one frame: pivoted QR / SVD", lambda: [kernels.contact_qr(one[i : i + 1], DEFAULT_RANK_RTOL)
                                                  for i in range(one.shape[0])],
          lambda: [np.linalg.svd(one[i]) for i in range(one.shape[0])], one.shape[0])
+    # the compiled model passes (pipeline.robot.passes) against the Python calls of pin's bindings they replaced
+    passes, pm = ModelPasses(model.model), model.model
+    joints = sorted({int(pm.frames[pm.getFrameId(c)].parentJoint) for c in names})
+    pair("model pass (computeAllTerms)", lambda: passes.terms(q, v, joints),
+         lambda: reference_terms(pm, q, v, joints), frames)
+    pair("Coriolis products", lambda: passes.coriolis(q, v), lambda: reference_coriolis(pm, q, v), frames)
+    ids = np.array([pm.getFrameId(c) for c in names], dtype=np.int64)
+    rows = np.array([model.contacts[c].rows for c in names], dtype=np.int64)
+    m, data = int(rows.sum()), pm.createData()
+    pair("one frame: frame_dynamics", lambda: [frame_terms(pm, data, q[i], v[i], ids, rows, m) for i in range(500)],
+         lambda: [reference_frame_terms(pm, data, q[i], v[i], ids, rows, m) for i in range(500)], 500)
     return out
 
 
@@ -134,6 +147,8 @@ def _naive_replay(path: Path, max_frames: int) -> tuple[int, float]:
         header = log.header
     model = header.robot_spec.model()
     names = list(header.contact_names)
+    data = model.model.createData()
+    frame_ids = {c: model.model.getFrameId(c) for c in names}
     n = model.n_joints
     frames = 0
     t0 = time.perf_counter()
@@ -142,8 +157,10 @@ def _naive_replay(path: Path, max_frames: int) -> tuple[int, float]:
         for _, _, _, msg in reader.iter_decoded_messages(topics=["/fbid/control"]):
             q, v, qdd = np.array(msg.q), np.array(msg.v), np.array(msg.qdd_des)
             active = [c for c, a in zip(names, msg.contact_active, strict=True) if a]
-            fd = model.frame_dynamics(q, v, active)
-            J = fd.J_c
+            rows = np.array([model.contacts[c].rows for c in active], dtype=np.int64)
+            # pin's own calls from Python (crba, nonLinearEffects, the kinematics, a frame Jacobian per contact)
+            M, h, J, _ = reference_frame_terms(model.model, data, q, v, np.array([frame_ids[c] for c in active]),
+                                               rows, int(rows.sum()))
             if J.shape[0]:
                 _, sv, Vt = np.linalg.svd(J, full_matrices=False)  # rank-revealing reduction, then the paper's QR
                 k = int(np.count_nonzero(sv > DEFAULT_RANK_RTOL * sv[0])) if sv[0] > 0 else 0
@@ -152,7 +169,7 @@ def _naive_replay(path: Path, max_frames: int) -> tuple[int, float]:
                 k, Jr = 0, np.zeros((0, model.nv))
             Q, R = np.linalg.qr(Jr.T, mode="complete")
             Su = Q[:, k:].T
-            b = fd.M @ qdd + fd.h
+            b = M @ qdd + h
             tau = np.linalg.pinv(Su[:, 6:]) @ (Su @ b)  # eq 15
             r = b.copy()
             r[6:] -= tau
@@ -412,7 +429,7 @@ def benchmark_gather(path: Path, repeats: int = 3) -> dict[str, float]:
     from mcap.records import Chunk, Message
     from mcap.stream_reader import breakup_chunk
 
-    from .io.container import gather
+    from .io.container import gather, reference_gather
 
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -435,20 +452,24 @@ def benchmark_gather(path: Path, repeats: int = 3) -> dict[str, float]:
         for c in raw:
             gather(c.data, {cid}, str(path), lambda op, rec: None)
 
+    def python_loop() -> None:
+        for c in raw:
+            reference_gather(c.data, {cid}, str(path), lambda op, rec: None)
+
     def library() -> None:
         for c in raw:
             [m.data for m in breakup_chunk(c) if isinstance(m, Message) and m.channel_id == cid]
 
-    t_ours, t_lib = _best_of(ours, repeats), _best_of(library, repeats)
-    return {"messages": float(n), "ours_us_per_message": 1e6 * t_ours / n, "library_us_per_message": 1e6 * t_lib / n,
-            "ratio": t_lib / t_ours}
+    t_ours, t_py, t_lib = _best_of(ours, repeats), _best_of(python_loop, repeats), _best_of(library, repeats)
+    return {"messages": float(n), "ours_us_per_message": 1e6 * t_ours / n, "python_us_per_message": 1e6 * t_py / n,
+            "library_us_per_message": 1e6 * t_lib / n, "ratio": t_lib / t_ours, "python_ratio": t_py / t_ours}
 
 
 def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, seed: int = 0) -> dict[str, float]:
     """The same work twice in turn vs in two threads at once (best of ``repeats``): ``computeAllTerms`` over
-    ``frames`` states of the biped, numpy's batched complete QR of as many ``22 x 24`` matrices, and the compiled
-    group QR of the same matrices. A ratio near 2 means the call releases the GIL (threads can use both cores), near 1
-    (or below) that it holds it."""
+    ``frames`` states of the biped from Python and in the compiled model pass (:mod:`pipeline.robot.passes`), numpy's
+    batched complete QR of as many ``22 x 24`` matrices, and the compiled group QR of the same matrices. A ratio near
+    2 means the call releases the GIL (threads can use both cores), near 1 (or below) that it holds it."""
     import pinocchio as pin
 
     robot = spec.model()
@@ -472,7 +493,11 @@ def benchmark_threads(spec: RobotSpec, frames: int = 2000, repeats: int = 3, see
     def compiled() -> None:
         kernels.group_qr(AT, sel)
 
+    def compiled_pass() -> None:  # a pass (and its Data) per thread, as a worker's model would own
+        ModelPasses(model).terms(q, v, [1])
+
     return {name: _thread_ratio(fn, repeats) for name, fn in (("computeAllTerms", pinocchio_pass),
+                                                               ("compiled model pass", compiled_pass),
                                                                ("numpy batched QR", lapack),
                                                                ("compiled group QR", compiled))}
 
@@ -511,18 +536,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  per-frame loop {r['id_loop_fps']:10.0f} frames/s  ({r['id_loop_us_per_frame']:.1f} us/frame)")
     diff = r["max_abs_diff_batched_vs_loop_Nm"]
     print(f"  speed-up       {r['id_speedup']:10.1f} x   (max |batched - loop| = {diff:.1e} N m)")
-    print(f"  model eval     {r['model_eval_fps']:10.0f} frames/s  (Pinocchio M, h, J_C, Jdot_C v; per-frame calls)")
+    print(f"  model eval     {r['model_eval_fps']:10.0f} frames/s  (M, h, J_C, Jdot_C v: batch_dynamics, the compiled "
+          "pass and lever rows)")
     results: dict[str, Any] = {"inverse_dynamics": r}
     kb = benchmark_kernels(spec, frames=args.frames)
     results["kernels"] = kb
     print("compiled kernels vs the numpy code they replaced (biped, 24 x 22 J_C of rank 12; us per frame):")
     for name, row in kb.items():
         print(f"  {name:<30}{row['kernel_us']:8.1f} vs {row['numpy_us']:6.1f}  ({row['ratio']:.1f} x)")
+    print("  (the model rows: the compiled pass vs pin's Python calls per frame)")
     th = benchmark_threads(spec, frames=args.frames)
     results["threads"] = th
     print("two threads vs twice in turn (~2x: the call releases the GIL; ~1x: it holds it):")
     for name, ratio in th.items():
-        print(f"  {name:<16}{ratio:8.2f} x")
+        print(f"  {name:<20}{ratio:8.2f} x")
     io_speed = benchmark_logio()
     results["logio"] = io_speed
     print(f"log I/O, {io_speed['n_frames']:.0f} synthetic biped frames ({io_speed['messages_per_frame']:.0f} messages "
@@ -565,7 +592,8 @@ def main(argv: list[str] | None = None) -> int:
         g = benchmark_gather(args.log)
         results["gather"] = g
         print(f"gathering /fbid/control payloads from the decompressed chunks ({g['messages']:.0f} messages):")
-        print(f"  record-head scan {g['ours_us_per_message']:8.2f} us/message")
+        print(f"  record-head scan {g['ours_us_per_message']:8.2f} us/message  (compiled)")
+        print(f"  Python loop      {g['python_us_per_message']:8.2f} us/message  ({g['python_ratio']:.1f} x slower)")
         print(f"  breakup_chunk    {g['library_us_per_message']:8.2f} us/message  ({g['ratio']:.1f} x slower)")
     else:
         print(f"(no {args.log}: run 'make record' for the replay benchmark)")

@@ -46,7 +46,7 @@ from ..errors import InputError, LogDamageWarning, LogFormatError
 from . import _scan
 
 __all__ = ["MAX_CHUNK_BYTES", "MCAP_MAGIC", "ChunkData", "McapFile", "RecordHeads", "gather", "record_heads",
-           "register_records"]
+           "reference_gather", "register_records"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # The largest uncompressed chunk the reader accepts: LogWriter writes 512 KiB; other writers use a few MiB.
@@ -54,6 +54,8 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_BYTES = 256 * 1024 * 1024
 
 _HEAD = struct.Struct("<BQ")  # opcode, record length
+_RECORD_HEAD = struct.Struct("<BQH")  # opcode, record length, first 2 content bytes (a message's channel id)
+_U64 = struct.Struct("<Q")
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length (20), summary_start, summary_offset_start, summary_crc
 _MESSAGE_DATA_OFFSET = 9 + 2 + 4 + 8 + 8  # record head, channel id, sequence, log_time, publish_time
 #: What the library may raise on a damaged record (its own errors, and struct/codec errors of its parsers).
@@ -449,4 +451,31 @@ def gather(buf: bytes, channel_ids: set[int], source: str,
         idx = np.flatnonzero(message & (heads.cid == c))
         starts = (heads.start[idx] + _MESSAGE_DATA_OFFSET).tolist()
         out[c] = (heads.t[idx].tolist(), [buf[a:b] for a, b in zip(starts, heads.end[idx].tolist(), strict=True)])
+    return out
+
+
+def reference_gather(buf: bytes, channel_ids: set[int], source: str,
+                     register: Callable[[int, bytes], None]) -> dict[int, tuple[list[int], list[bytes]]]:
+    """:func:`gather` as the Python loop over the record heads that it ran before the compiled scan (the reference of
+    ``tests/pipeline/io/test_scan.py`` and ``make bench``; its error for a record cut before its head quotes
+    ``struct``'s)."""
+    out: dict[int, tuple[list[int], list[bytes]]] = {cid: ([], []) for cid in channel_ids}
+    unpack, unpack_t = _RECORD_HEAD.unpack_from, _U64.unpack_from
+    pos, end = 0, len(buf)
+    try:
+        while pos < end:
+            op, length, cid = unpack(buf, pos)
+            nxt = pos + 9 + length
+            if op == Opcode.MESSAGE:
+                lists = out.get(cid)
+                if lists is not None:
+                    lists[0].append(unpack_t(buf, pos + 15)[0])
+                    lists[1].append(buf[pos + _MESSAGE_DATA_OFFSET : nxt])
+            elif op == Opcode.CHANNEL or op == Opcode.SCHEMA:
+                register(op, buf[pos + 9 : nxt])
+            pos = nxt
+    except struct.error as err:
+        raise LogFormatError(f"{source}: a chunk ends inside a record: {err}") from err
+    if pos != end:
+        raise LogFormatError(f"{source}: a chunk's last record runs past the chunk's end")
     return out

@@ -212,6 +212,28 @@ void frame_terms(const bp::object &model_obj, const bp::object &data_obj, const 
   }
 }
 
+// The world placements data.oMf of `frames` (n,) as homogeneous matrices H (n, 4, 4), as the Data holds them (no
+// kinematics recomputed: those of the last pass over it).
+void placements(const bp::object &model_obj, const bp::object &data_obj, Py_ssize_t n, const bp::object &frames,
+                const bp::object &H) {
+  const Model &model = bp::extract<const Model &>(model_obj);
+  const Data &data = bp::extract<const Data &>(data_obj);
+  if (n < 0 || data.oMf.size() != model.frames.size()) {
+    PyErr_SetString(PyExc_ValueError, "placements: negative count, or a Data of another model");
+    bp::throw_error_already_set();
+  }
+  Buffer bf(frames, n, "q", false, "frames"), bH(H, n * 16, "d", true, "H");
+  for (Py_ssize_t c = 0; c < n; ++c) {
+    const long long f = bf.q()[c];
+    if (f < 0 || f >= static_cast<long long>(model.nframes)) {
+      PyErr_SetString(PyExc_ValueError, "placements: a frame index out of range");
+      bp::throw_error_already_set();
+    }
+    Eigen::Map<Eigen::Matrix<double, 4, 4, Eigen::RowMajor>>(bH.d() + c * 16) =
+        data.oMf[static_cast<pinocchio::FrameIndex>(f)].toHomogeneousMatrix();
+  }
+}
+
 }  // namespace
 
 BOOST_PYTHON_MODULE(_model_pass) {
@@ -221,4 +243,5 @@ BOOST_PYTHON_MODULE(_model_pass) {
       .def("terms", &ModelPass::terms)
       .def("coriolis", &ModelPass::coriolis);
   bp::def("frame_terms", &frame_terms);
+  bp::def("placements", &placements);
 }

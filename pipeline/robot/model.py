@@ -41,7 +41,7 @@ import pinocchio as pin
 from ..errors import InputError, ModelError, UnknownNameError
 from .inertias import BodyInertia, apply_body_inertias
 from .levers import JointRows, lever_rows
-from .passes import ModelPasses, frame_terms
+from .passes import ModelPasses, frame_placements, frame_terms
 
 __all__ = ["Contact", "FrameDynamics", "RobotModel"]
 
@@ -166,6 +166,7 @@ class RobotModel:
         self._passes: ModelPasses | None = None  # made at the first batched pass, with a Data of its own
         # per contact set: its frame ids, its contacts' rows and their sum
         self._frame_tables: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray, int]] = {}
+        self._placement_ids: dict[tuple[str, ...], np.ndarray] = {}  # per name list: the frame ids of its contacts
         # q, joint -> slot and oMi (F, joints, 4, 4) of the last 4 batch_dynamics calls (frame_rotations reuses them)
         self._poses: list[tuple[np.ndarray, dict[int, int], np.ndarray]] = []
 
@@ -241,6 +242,7 @@ class RobotModel:
         self._passes = None
         self._rows_cache.clear()
         self._frame_tables.clear()
+        self._placement_ids.clear()
         self.contacts[contact.name] = contact
         self._frame_ids[contact.name] = fid
 
@@ -528,9 +530,13 @@ class RobotModel:
         if q is not None:
             q, _ = self.check_state(q)
             pin.framesForwardKinematics(self.model, self._data, q)
-        oMf = self._data.oMf
-        H = np.array([oMf[self._frame_ids[self._contact(n).name]].homogeneous for n in names]).reshape(-1, 4, 4)
-        return H[:, :3, :3], H[:, :3, 3]  # (one conversion a frame: half the cost of rotation and translation)
+        key = tuple(names)
+        ids = self._placement_ids.get(key)
+        if ids is None:
+            ids = self._placement_ids[key] = np.array([self._frame_ids[self._contact(n).name] for n in key],
+                                                      dtype=np.int64)
+        H = frame_placements(self.model, self._data, ids)  # compiled: one call for all of them
+        return H[:, :3, :3], H[:, :3, 3]
 
     def integrate(self, q: np.ndarray, v_dt: np.ndarray) -> np.ndarray:
         """``q (+) v_dt`` on the configuration manifold (quaternion base)."""

@@ -9,7 +9,8 @@ the batch's arrays:
   the placements and drifts of the joints that carry contacts (:mod:`.levers` makes the contact rows from them);
 - :meth:`ModelPasses.coriolis`: ``C v`` and ``C^T v`` from ``computeCoriolisMatrix`` (the momentum estimator);
 - :func:`frame_terms`: one frame's ``M``, ``h``, ``J_C`` and ``Jdot_C v`` by the calls ``RobotModel.frame_dynamics``
-  made from Python (a controller's frame), on the caller's ``Data``.
+  made from Python (a controller's frame), on the caller's ``Data``; :func:`frame_placements`: frames' world
+  placements from that ``Data``.
 
 The extension takes the caller's own ``pinocchio.Model`` (through the converter of pin's bindings), so contact
 frames, mass scales and body inertias applied from Python are in it, and calls libpinocchio's explicit
@@ -28,7 +29,8 @@ import pinocchio as pin  # first: its bindings register the Model converter and 
 
 from . import _model_pass
 
-__all__ = ["ModelPasses", "frame_terms", "reference_coriolis", "reference_frame_terms", "reference_terms"]
+__all__ = ["ModelPasses", "frame_placements", "frame_terms", "reference_coriolis", "reference_frame_terms",
+           "reference_terms"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -122,6 +124,14 @@ def frame_terms(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, 
     _model_pass.frame_terms(model, data, np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(v, dtype=float),
                             frames.size, frames, rows, m, M, h, J, d)
     return M, h, J, d
+
+
+def frame_placements(model: pin.Model, data: pin.Data, frames: np.ndarray) -> np.ndarray:
+    """The world placements ``data.oMf`` of the frame ids ``frames`` (int64), as homogeneous matrices ``(n, 4, 4)``
+    (no kinematics recomputed: those of the last pass over ``data``)."""
+    H = np.empty((frames.size, 4, 4))
+    _model_pass.placements(model, data, frames.size, frames, H)
+    return H
 
 
 def reference_frame_terms(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, frames: np.ndarray,

@@ -1,7 +1,7 @@
 """The compiled scan of a chunk's record heads (:func:`pipeline.io.container.record_heads`, ``_scan.c``) behind
 :func:`~pipeline.io.container.gather` and the reader's message counts, against the Python loop over the heads that it
-replaced (kept here as the reference) and against the mcap library's own parser of a chunk (``breakup_chunk``): on
-every chunk of a recorded log, and on chunks cut or damaged at every kind of place."""
+replaced (:func:`~pipeline.io.container.reference_gather`) and against the mcap library's own parser of a chunk
+(``breakup_chunk``): on every chunk of a recorded log, and on chunks cut or damaged at every kind of place."""
 
 from __future__ import annotations
 
@@ -16,34 +16,7 @@ from mcap.stream_reader import breakup_chunk
 
 from pipeline.errors import LogFormatError
 from pipeline.io import open_log
-from pipeline.io.container import McapFile, gather, record_heads
-
-_HEAD = struct.Struct("<BQH")
-_U64 = struct.Struct("<Q")
-
-
-def reference_gather(buf: bytes, channel_ids: set[int], register):
-    """The Python loop over the record heads that ``gather`` ran before the compiled scan (verbatim but the error
-    text)."""
-    out = {cid: ([], []) for cid in channel_ids}
-    pos, end = 0, len(buf)
-    try:
-        while pos < end:
-            op, length, cid = _HEAD.unpack_from(buf, pos)
-            nxt = pos + 9 + length
-            if op == Opcode.MESSAGE:
-                lists = out.get(cid)
-                if lists is not None:
-                    lists[0].append(_U64.unpack_from(buf, pos + 15)[0])
-                    lists[1].append(buf[pos + 31 : nxt])
-            elif op == Opcode.CHANNEL or op == Opcode.SCHEMA:
-                register(op, buf[pos + 9 : nxt])
-            pos = nxt
-    except struct.error as err:
-        raise LogFormatError("ends inside a record") from err
-    if pos != end:
-        raise LogFormatError("runs past the chunk's end")
-    return out
+from pipeline.io.container import McapFile, gather, record_heads, reference_gather
 
 
 @pytest.fixture(scope="module")
@@ -70,8 +43,8 @@ def _recorder():
 
 def _with_schema_and_channel(buf: bytes) -> bytes:
     """The chunk with a Schema and a Channel record in front (the reader registers those found inside chunks)."""
-    schema = bytes([Opcode.SCHEMA]) + _U64.pack(12) + b"\x07\x00" + b"s" * 10
-    channel = bytes([Opcode.CHANNEL]) + _U64.pack(5) + b"\x09\x00abc"
+    schema = bytes([Opcode.SCHEMA]) + struct.pack("<Q", 12) + b"\x07\x00" + b"s" * 10
+    channel = bytes([Opcode.CHANNEL]) + struct.pack("<Q", 5) + b"\x09\x00abc"
     return schema + channel + buf
 
 
@@ -80,7 +53,7 @@ def test_gather_equals_the_python_loop_and_the_librarys_parser_on_every_chunk(ch
         buf = _with_schema_and_channel(raw)
         (seen, register), (seen_ref, register_ref) = _recorder(), _recorder()
         got = gather(buf, ids, "log", register)
-        ref = reference_gather(buf, ids, register_ref)
+        ref = reference_gather(buf, ids, "log", register_ref)
         assert got == ref
         assert seen == seen_ref and [op for op, _ in seen[:2]] == [Opcode.SCHEMA, Opcode.CHANNEL]
         assert all(type(t) is int for times, _ in got.values() for t in times)
@@ -105,7 +78,7 @@ def test_a_cut_or_damaged_chunk_raises_as_the_python_loop_did(chunks):
         part = buf[:cut]
         (seen, register), (seen_ref, register_ref) = _recorder(), _recorder()
         try:
-            ref = reference_gather(part, ids, register_ref)
+            ref = reference_gather(part, ids, "log", register_ref)
         except LogFormatError:
             ref = None
         if ref is None:
@@ -117,13 +90,13 @@ def test_a_cut_or_damaged_chunk_raises_as_the_python_loop_did(chunks):
     # a length field made huge (the u64 would overflow a C sum) runs past the end
     huge = bytearray(buf)
     at = int(full.start[5])
-    huge[at + 1 : at + 9] = _U64.pack(2**64 - 5)
+    huge[at + 1 : at + 9] = struct.pack("<Q", 2**64 - 5)
     with pytest.raises(LogFormatError, match="runs past the chunk's end"):
         gather(bytes(huge), ids, "log", lambda op, rec: None)
     heads = record_heads(bytes(huge))
     assert len(heads.op) == 6 and heads.end[-1] == len(huge)
     with pytest.raises(LogFormatError, match="runs past the chunk's end"):
-        reference_gather(bytes(huge), ids, lambda op, rec: None)
+        reference_gather(bytes(huge), ids, "log", lambda op, rec: None)
     assert record_heads(b"").op.size == 0 and record_heads(b"").problem is None
 
 

@@ -13,7 +13,14 @@ import pytest
 from helpers import random_configuration
 
 from pipeline.robot import _model_pass
-from pipeline.robot.passes import ModelPasses, frame_terms, reference_coriolis, reference_frame_terms, reference_terms
+from pipeline.robot.passes import (
+    ModelPasses,
+    frame_placements,
+    frame_terms,
+    reference_coriolis,
+    reference_frame_terms,
+    reference_terms,
+)
 from sims.robots.external import external_spec
 
 
@@ -92,6 +99,9 @@ def test_frame_terms_are_the_bits_of_frame_dynamics_python_calls_and_leave_the_s
             for j in range(model.model.njoints):
                 assert np.array_equal(ours_data.v[j].vector, ref_data.v[j].vector)
                 assert np.array_equal(ours_data.a[j].vector, ref_data.a[j].vector)
+        # the placements from the same Data, bit for bit
+        H = frame_placements(model.model, ours_data, frames)
+        assert np.array_equal(H, np.array([ref_data.oMf[f].homogeneous for f in frames.tolist()]).reshape(-1, 4, 4))
         # and RobotModel.frame_dynamics is that call
         fd = model.frame_dynamics(q[0], v[0], names)
         ref = reference_frame_terms(model.model, ref_data, q[0], v[0], frames, rows, int(rows.sum()))
@@ -146,5 +156,7 @@ def test_bad_buffers_and_objects_are_refused(biped_spec, biped):
     with pytest.raises(ValueError, match="out of range"):
         frame_terms(biped.model, data, q[0], v[0], np.array([10**6], dtype=np.int64), np.array([3], dtype=np.int64),
                     3)
+    with pytest.raises(ValueError, match="placements: a frame index out of range"):
+        frame_placements(biped.model, data, np.array([0, 10**6], dtype=np.int64))
     with pytest.raises(ValueError, match="add up"):
         frame_terms(biped.model, data, q[0], v[0], np.array([1], dtype=np.int64), np.array([3], dtype=np.int64), 6)
