@@ -75,10 +75,17 @@ class ReleaseGil {
   PyThreadState *state_;
 };
 
-// The pinocchio.Model it was made from (kept alive) and one Data of its own, used under a lock.
+// The pinocchio.Model it was made from (kept alive) and one Data of its own, used under a lock. The Data is made by
+// pin's bindings (model.createData()) and owned as a Python object: no pinocchio object is allocated or freed by this
+// file's code, whose Eigen allocator settings might differ from libpinocchio's (they do under AddressSanitizer,
+// which makes Eigen align by hand: a Data freed here that the library allocated was a heap overflow).
 class ModelPass {
  public:
-  explicit ModelPass(bp::object model) : owner_(model), model_(bp::extract<Model &>(model)), data_(model_) {}
+  explicit ModelPass(bp::object model)
+      : owner_(model),
+        model_(bp::extract<Model &>(owner_)),  // a TypeError for anything but a pinocchio.Model
+        data_owner_(owner_.attr("createData")()),
+        data_(bp::extract<Data &>(data_owner_)) {}
 
   int nq() const { return model_.nq; }
   int nv() const { return model_.nv; }
@@ -147,7 +154,8 @@ class ModelPass {
  private:
   bp::object owner_;
   Model &model_;
-  Data data_;
+  bp::object data_owner_;
+  Data &data_;
   std::mutex mutex_;
 };
 
