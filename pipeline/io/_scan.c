@@ -7,7 +7,8 @@
  *
  * Returns (records, status, at): status 0 when the records tile the chunk; 1 when the record at byte `at` is cut
  * short before its head (11 bytes: opcode, length, channel id) or, for a message, before its log time (23 bytes);
- * 2 when the record at `at` runs past the chunk's end (it is the last one written, its end clipped to the chunk's).
+ * 2 when the record at `at` runs past the chunk's end (it is the last one written, its end clipped to the chunk's);
+ * 3 when the message at `at`, the chunk's last record, is shorter than a message's header (23 bytes).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -50,7 +51,7 @@ static PyObject *py_record_heads(PyObject *self, PyObject *args) {
             lt[k] = 0;
             if (buf[pos] == OP_MESSAGE) {
                 if (n - pos < 23) {
-                    status = 1;
+                    status = length <= (uint64_t)(n - pos - 9) && pos + 9 + (Py_ssize_t)length == n ? 3 : 1;
                     at = pos;
                     break;
                 }

@@ -412,7 +412,9 @@ class RecordHeads(NamedTuple):
 def record_heads(buf: bytes) -> RecordHeads:
     """The record heads of one decompressed chunk in one compiled pass (``_scan.c``; a Python loop cost ~1 us a
     record). A record cut short before its head (or a message before its log time) ends the list with
-    ``problem`` set; a record running past the chunk's end is listed with its end clipped, then ``problem``."""
+    ``problem`` set; a record running past the chunk's end is listed with its end clipped, then ``problem``. (A
+    last message shorter than a message's header is a problem too; the Python loop passed it when its channel was
+    not asked for, and the message counts refused it.)"""
     cap = len(buf) // 9 + 1  # a record takes 9 bytes at least; the pages of the unused room are never touched
     op = np.empty(cap, dtype=np.uint8)
     start, end, cid = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
@@ -423,6 +425,8 @@ def record_heads(buf: bytes) -> RecordHeads:
         problem = f"a chunk ends inside a record (the record at byte {at} of its {len(buf)} is cut short)"
     elif status == 2:
         problem = "a chunk's last record runs past the chunk's end"
+    elif status == 3:
+        problem = f"a chunk's last record, a message at byte {at}, is shorter than a message's 23-byte header"
     return RecordHeads(op[:k], start[:k], end[:k], cid[:k], t[:k], problem)
 
 

@@ -16,6 +16,7 @@
 #include <mutex>
 #include <string>
 
+#include <pinocchio/algorithm/check-data.hpp>
 #include <pinocchio/algorithm/compute-all-terms.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
@@ -31,6 +32,27 @@ using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::Ro
 using RefVec = Eigen::Ref<const Eigen::VectorXd>;
 
 namespace {
+
+[[noreturn]] void value_error(const std::string &msg) {
+  PyErr_SetString(PyExc_ValueError, msg.c_str());
+  bp::throw_error_already_set();
+  throw 0;  // not reached: throw_error_already_set throws
+}
+
+// a * b * c for the sizes of a call, a ValueError if one is negative or the product overflows a buffer's length
+Py_ssize_t product(Py_ssize_t a, Py_ssize_t b, Py_ssize_t c = 1) {
+  Py_ssize_t ab = 0, abc = 0;
+  if (a < 0 || b < 0 || c < 0 || __builtin_mul_overflow(a, b, &ab) || __builtin_mul_overflow(ab, c, &abc) ||
+      abc > PY_SSIZE_T_MAX / 8)
+    value_error("sizes out of range");
+  return abc;
+}
+
+// The Data must be the model's (pinocchio's checkData: its sizes, frames and joints; a Data made before a frame was
+// added, or one of another model with the same nv, would be written past its ends)
+void check_data(const Model &model, const Data &data, const char *what) {
+  if (!pinocchio::checkData(model, data)) value_error(std::string(what) + ": a Data of another model");
+}
 
 // A C-contiguous buffer of `count` items of `format` ("d" or "q"), writable if asked; released on scope exit.
 class Buffer {
@@ -98,18 +120,15 @@ class ModelPass {
              bool jacobians, const bp::object &M, const bp::object &h, const bp::object &J, const bp::object &H,
              const bp::object &A) {
     const Py_ssize_t nq = model_.nq, nv = model_.nv;
-    if (F < 0 || nj < 0) {
-      PyErr_SetString(PyExc_ValueError, "terms: negative count");
-      bp::throw_error_already_set();
-    }
-    Buffer bq(q, F * nq, "d", false, "q"), bv(v, F * nv, "d", false, "v"), bj(joints, nj, "q", false, "joints");
-    Buffer bM(M, F * nv * nv, "d", true, "M"), bh(h, F * nv, "d", true, "h");
-    Buffer bJ(J, jacobians ? F * 6 * nv : 0, "d", true, "J");
-    Buffer bH(H, F * nj * 16, "d", true, "H"), bA(A, F * nj * 6, "d", true, "A");
+    check_data(model_, data_, "terms");  // the model changed since the pass was made
+    Buffer bq(q, product(F, nq), "d", false, "q"), bv(v, product(F, nv), "d", false, "v");
+    Buffer bj(joints, product(nj, 1), "q", false, "joints");
+    Buffer bM(M, product(F, nv, nv), "d", true, "M"), bh(h, product(F, nv), "d", true, "h");
+    Buffer bJ(J, jacobians ? product(F, 6, nv) : 0, "d", true, "J");
+    Buffer bH(H, product(F, nj, 16), "d", true, "H"), bA(A, product(F, nj, 6), "d", true, "A");
     for (Py_ssize_t s = 0; s < nj; ++s) {
       if (bj.q()[s] < 0 || bj.q()[s] >= model_.njoints) {
-        PyErr_SetString(PyExc_ValueError, ("terms: joint index " + std::to_string(bj.q()[s]) + " out of range").c_str());
-        bp::throw_error_already_set();
+        value_error("terms: joint index " + std::to_string(bj.q()[s]) + " out of range");
       }
     }
     ReleaseGil nogil;
@@ -135,12 +154,9 @@ class ModelPass {
   void coriolis(Py_ssize_t F, const bp::object &q, const bp::object &v, const bp::object &Cv,
                 const bp::object &CTv) {
     const Py_ssize_t nq = model_.nq, nv = model_.nv;
-    if (F < 0) {
-      PyErr_SetString(PyExc_ValueError, "coriolis: negative count");
-      bp::throw_error_already_set();
-    }
-    Buffer bq(q, F * nq, "d", false, "q"), bv(v, F * nv, "d", false, "v");
-    Buffer bCv(Cv, F * nv, "d", true, "Cv"), bCTv(CTv, F * nv, "d", true, "CTv");
+    check_data(model_, data_, "coriolis");
+    Buffer bq(q, product(F, nq), "d", false, "q"), bv(v, product(F, nv), "d", false, "v");
+    Buffer bCv(Cv, product(F, nv), "d", true, "Cv"), bCTv(CTv, product(F, nv), "d", true, "CTv");
     ReleaseGil nogil;
     std::lock_guard<std::mutex> lock(mutex_);
     for (Py_ssize_t i = 0; i < F; ++i) {
@@ -170,33 +186,28 @@ void frame_terms(const bp::object &model_obj, const bp::object &data_obj, const 
   const Model &model = bp::extract<const Model &>(model_obj);
   Data &data = bp::extract<Data &>(data_obj);
   const Py_ssize_t nq = model.nq, nv = model.nv;
-  if (n < 0 || m < 0 || data.M.rows() != nv) {
-    PyErr_SetString(PyExc_ValueError, "frame_terms: negative count, or a Data of another model");
-    bp::throw_error_already_set();
-  }
-  Buffer bq(q, nq, "d", false, "q"), bv(v, nv, "d", false, "v"), bf(frames, n, "q", false, "frames");
+  check_data(model, data, "frame_terms");
+  Buffer bq(q, nq, "d", false, "q"), bv(v, nv, "d", false, "v"), bf(frames, product(n, 1), "q", false, "frames");
   Buffer br(rows, n, "q", false, "rows");
-  Buffer bM(M, nv * nv, "d", true, "M"), bh(h, nv, "d", true, "h"), bJ(J, m * nv, "d", true, "J");
-  Buffer bd(d, m, "d", true, "d");
+  Buffer bM(M, product(nv, nv), "d", true, "M"), bh(h, nv, "d", true, "h"), bJ(J, product(m, nv), "d", true, "J");
+  Buffer bd(d, product(m, 1), "d", true, "d");
   Py_ssize_t total = 0;
   for (Py_ssize_t c = 0; c < n; ++c) {
     const long long f = bf.q()[c], r = br.q()[c];
     if (f < 0 || f >= static_cast<long long>(model.nframes) || (r != 3 && r != 6)) {
-      PyErr_SetString(PyExc_ValueError, "frame_terms: a frame index out of range or a row count not 3 or 6");
-      bp::throw_error_already_set();
+      value_error("frame_terms: a frame index out of range or a row count not 3 or 6");
     }
     total += r;
   }
   if (total != m) {
-    PyErr_SetString(PyExc_ValueError, "frame_terms: the contacts' rows do not add up to m");
-    bp::throw_error_already_set();
+    value_error("frame_terms: the contacts' rows do not add up to m");
   }
   Eigen::Map<const Eigen::VectorXd> qi(bq.d(), nq), vi(bv.d(), nv);
   const Eigen::VectorXd zero = Eigen::VectorXd::Zero(nv);
   pinocchio::crba(model, data, RefVec(qi), pinocchio::Convention::LOCAL);
-  Eigen::Map<RowMajor> Mo(bM.d(), nv, nv);
-  Mo.triangularView<Eigen::Upper>() = data.M.triangularView<Eigen::Upper>();
-  Mo.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
+  // the lower half from the upper, in the Data too (pin's Python crba leaves data.M symmetric)
+  data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
+  Eigen::Map<RowMajor>(bM.d(), nv, nv) = data.M;
   Eigen::Map<Eigen::VectorXd>(bh.d(), nv) = pinocchio::nonLinearEffects(model, data, RefVec(qi), RefVec(vi));
   pinocchio::forwardKinematics(model, data, RefVec(qi), RefVec(vi), RefVec(zero));
   pinocchio::computeJointJacobians(model, data, RefVec(qi));
@@ -226,16 +237,12 @@ void placements(const bp::object &model_obj, const bp::object &data_obj, Py_ssiz
                 const bp::object &H) {
   const Model &model = bp::extract<const Model &>(model_obj);
   const Data &data = bp::extract<const Data &>(data_obj);
-  if (n < 0 || data.oMf.size() != model.frames.size()) {
-    PyErr_SetString(PyExc_ValueError, "placements: negative count, or a Data of another model");
-    bp::throw_error_already_set();
-  }
-  Buffer bf(frames, n, "q", false, "frames"), bH(H, n * 16, "d", true, "H");
+  check_data(model, data, "placements");
+  Buffer bf(frames, product(n, 1), "q", false, "frames"), bH(H, product(n, 16), "d", true, "H");
   for (Py_ssize_t c = 0; c < n; ++c) {
     const long long f = bf.q()[c];
     if (f < 0 || f >= static_cast<long long>(model.nframes)) {
-      PyErr_SetString(PyExc_ValueError, "placements: a frame index out of range");
-      bp::throw_error_already_set();
+      value_error("placements: a frame index out of range");
     }
     Eigen::Map<Eigen::Matrix<double, 4, 4, Eigen::RowMajor>>(bH.d() + c * 16) =
         data.oMf[static_cast<pinocchio::FrameIndex>(f)].toHomogeneousMatrix();

@@ -170,6 +170,12 @@ class RobotModel:
         # q, joint -> slot and oMi (F, joints, 4, 4) of the last 4 batch_dynamics calls (frame_rotations reuses them)
         self._poses: list[tuple[np.ndarray, dict[int, int], np.ndarray]] = []
 
+    def __getstate__(self) -> dict[str, object]:
+        """Pickled and copied without the compiled passes (made again at the next batched pass)."""
+        state = dict(self.__dict__)
+        state["_passes"] = None
+        return state
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_urdf(

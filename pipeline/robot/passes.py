@@ -37,7 +37,9 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 class ModelPasses:
     """The batched passes of one ``pinocchio.Model`` (it keeps the model alive and owns one ``Data``, used under a
-    lock: calls from several threads run one at a time)."""
+    lock: calls from several threads run one at a time). The passes read the model with the GIL released: do not
+    change it (its inertias, say) from another thread while one runs; a model changed in size since the pass was
+    made (a joint or frame added) is refused."""
 
     def __init__(self, model: pin.Model) -> None:
         self.model = model

@@ -98,6 +98,10 @@ def test_a_cut_or_damaged_chunk_raises_as_the_python_loop_did(chunks):
     with pytest.raises(LogFormatError, match="runs past the chunk's end"):
         reference_gather(bytes(huge), ids, "log", lambda op, rec: None)
     assert record_heads(b"").op.size == 0 and record_heads(b"").problem is None
+    # the last record a message shorter than a message's header (13 bytes of content): refused, and said so
+    short = buf[: int(full.start[3])] + bytes([Opcode.MESSAGE]) + struct.pack("<Q", 4) + b"\x09\x00\x00\x00"
+    with pytest.raises(LogFormatError, match="is shorter than a message's 23-byte header"):
+        gather(short, ids, "log", lambda op, rec: None)
 
 
 def test_message_counts_of_a_scanned_log_equal_the_summarys(log, tmp_path):

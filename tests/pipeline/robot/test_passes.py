@@ -94,6 +94,7 @@ def test_frame_terms_are_the_bits_of_frame_dynamics_python_calls_and_leave_the_s
             ref = reference_frame_terms(model.model, ref_data, q[i], v[i], f, r, int(r.sum()))
             for name, a, b in zip(("M", "h", "J_C", "Jdot_C v"), ours, ref, strict=True):
                 assert a.shape == b.shape and np.array_equal(a, b), f"{spec.name} frame {i}: {name}"
+            assert np.array_equal(ours_data.M, ref_data.M)  # left symmetric, as pin's Python crba leaves it
             for k in range(model.model.nframes):  # what the controller reads after the call: the same state
                 assert np.array_equal(ours_data.oMf[k].homogeneous, ref_data.oMf[k].homogeneous)
             for j in range(model.model.njoints):
@@ -106,6 +107,18 @@ def test_frame_terms_are_the_bits_of_frame_dynamics_python_calls_and_leave_the_s
         fd = model.frame_dynamics(q[0], v[0], names)
         ref = reference_frame_terms(model.model, ref_data, q[0], v[0], frames, rows, int(rows.sum()))
         assert all(np.array_equal(a, b) for a, b in zip(fd, ref, strict=True))
+
+
+def test_a_model_pickles_and_copies_after_a_batched_pass(biped_spec, biped):
+    import copy
+    import pickle
+
+    q, v = _states(biped_spec, biped, 5, 6)
+    model = biped_spec.model()
+    before = model.batch_dynamics(q, v, list(model.contacts))
+    for twin in (pickle.loads(pickle.dumps(model)), copy.deepcopy(model)):
+        after = twin.batch_dynamics(q, v, list(model.contacts))  # its own pass, made again
+        assert all(np.array_equal(a, b) for a, b in zip(before, after, strict=True))
 
 
 def test_two_threads_on_one_pass_give_the_serial_results(biped_spec, biped):
@@ -148,6 +161,13 @@ def test_bad_buffers_and_objects_are_refused(biped_spec, biped):
         raw.coriolis(3, q, v, ro, np.empty((3, nv)))
     with pytest.raises(TypeError):
         _model_pass.ModelPass(biped.model.createData())
+    huge = 2**61  # sizes whose products overflow are refused, not wrapped around
+    with pytest.raises(ValueError, match="sizes out of range"):
+        raw.terms(huge, np.empty(0), np.empty(0), 0, np.empty(0, np.int64), False, *[np.empty(0)] * 5)
+    with pytest.raises(ValueError, match="sizes out of range"):
+        raw.coriolis(huge, np.empty(0), np.empty(0), np.empty(0), np.empty(0))
+    with pytest.raises(ValueError, match="sizes out of range"):
+        _model_pass.placements(biped.model, biped.model.createData(), huge, np.empty(0, np.int64), np.empty(0))
     with pytest.raises(ValueError, match="needs q"):
         ModelPasses(biped.model).terms(q[:, :-1], v, [])
     data = biped.model.createData()
@@ -158,5 +178,18 @@ def test_bad_buffers_and_objects_are_refused(biped_spec, biped):
                     3)
     with pytest.raises(ValueError, match="placements: a frame index out of range"):
         frame_placements(biped.model, data, np.array([0, 10**6], dtype=np.int64))
+    # a Data of another model (here made before a frame was added; the same nv) is refused, not written past its end
+    other = biped.model.copy()
+    stale = other.createData()
+    other.addFrame(pin.Frame("extra", 1, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    for call in (lambda: frame_terms(other, stale, q[0], v[0], np.array([1], dtype=np.int64),
+                                     np.array([3], dtype=np.int64), 3),
+                 lambda: frame_placements(other, stale, np.array([1], dtype=np.int64))):
+        with pytest.raises(ValueError, match="a Data of another model"):
+            call()
+    grown = ModelPasses(other)
+    other.addFrame(pin.Frame("extra2", 1, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    with pytest.raises(ValueError, match="a Data of another model"):  # the model grew after the pass was made
+        grown.terms(q, v, [])
     with pytest.raises(ValueError, match="add up"):
         frame_terms(biped.model, data, q[0], v[0], np.array([1], dtype=np.int64), np.array([3], dtype=np.int64), 6)
