@@ -1,11 +1,11 @@
-"""The two compiled extensions, built by ``pip install`` (everything else is in pyproject.toml).
+"""The three compiled extensions, built by ``pip install`` (everything else is in pyproject.toml).
 
 - ``pipeline.io._scan``: the record heads of a decompressed MCAP chunk in one pass, plain C on buffers.
 - ``pipeline.dynamics._kernels``: the decomposition's small dense kernels, plain C on buffers (no numpy headers).
 - ``pipeline.robot._model_pass``: the model's Pinocchio passes over a batch of frames, C++ over pin's headers and
-  libraries. Its build requirements (pyproject.toml) put pin and Eigen's headers in the build environment; the
-  extension finds libpinocchio_default and boost.python at run time because ``pipeline.robot.passes`` imports
-  ``pinocchio`` (which loads them) first.
+  libraries. Its build requirements (pyproject.toml: libpinocchio, cmeel-eigen, cmeel-boost) put pin's C++ core,
+  Eigen's headers and boost.python in the build environment; the extension finds libpinocchio_default and
+  boost.python at run time because ``pipeline.robot.passes`` imports ``pinocchio`` (which loads them) first.
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ from setuptools import Extension, setup
 
 
 def _cmeel_dir(rel: str) -> str:
-    """The first ``cmeel.prefix/<rel>`` on ``sys.path`` (the wheels of pin and cmeel-eigen install there)."""
+    """The first ``cmeel.prefix/<rel>`` on ``sys.path`` (the wheels of libpinocchio and cmeel-eigen install there)."""
     for entry in sys.path:
         cand = Path(entry) / "cmeel.prefix" / rel
         if cand.is_dir():
             return str(cand)
     raise SystemExit(f"fbid build: cmeel.prefix/{rel} not found on sys.path; install the build requirements "
-                     "(pin and cmeel-eigen, pyproject.toml's [build-system])")
+                     "(libpinocchio, cmeel-eigen and cmeel-boost: pyproject.toml's [build-system])")
 
 
 # pin's CMake exports these for code that includes its headers: boost's MPL lists long enough for its joint
@@ -45,5 +45,5 @@ setup(
                   # no -march: Eigen's alignment must be the one pin was built with
                   extra_compile_args=["-O2", "-std=c++17", "-Wno-deprecated-declarations"]),
     ],
-    options={"build_ext": {"parallel": 2}},  # the C++ one takes ~11 s (pin's headers), the C ones ~3 s together
+    options={"build_ext": {"parallel": 2}},  # the C++ one takes ~16 s (pin's headers), the C ones ~3 s together
 )
