@@ -54,6 +54,11 @@ void check_data(const Model &model, const Data &data, const char *what) {
   if (!pinocchio::checkData(model, data)) value_error(std::string(what) + ": a Data of another model");
 }
 
+// M's lower half from its upper one (crba and computeAllTerms fill the upper)
+void symmetrize(Eigen::MatrixXd &M) {
+  M.triangularView<Eigen::StrictlyLower>() = M.transpose().triangularView<Eigen::StrictlyLower>();
+}
+
 // A C-contiguous buffer of `count` items of `format` ("d" or "q"), writable if asked; released on scope exit.
 class Buffer {
  public:
@@ -71,8 +76,7 @@ class Buffer {
                         (view_.format ? view_.format : "B") + "'";
       PyBuffer_Release(&view_);  // a throwing constructor runs no destructor
       held_ = false;
-      PyErr_SetString(PyExc_ValueError, msg.c_str());
-      bp::throw_error_already_set();
+      value_error(msg);
     }
   }
   ~Buffer() {
@@ -136,9 +140,8 @@ class ModelPass {
     for (Py_ssize_t i = 0; i < F; ++i) {
       Eigen::Map<const Eigen::VectorXd> qi(bq.d() + i * nq, nq), vi(bv.d() + i * nv, nv);
       pinocchio::computeAllTerms(model_, data_, RefVec(qi), RefVec(vi));
-      Eigen::Map<RowMajor> Mi(bM.d() + i * nv * nv, nv, nv);
-      Mi.triangularView<Eigen::Upper>() = data_.M.triangularView<Eigen::Upper>();
-      Mi.triangularView<Eigen::StrictlyLower>() = data_.M.transpose().triangularView<Eigen::StrictlyLower>();
+      symmetrize(data_.M);
+      Eigen::Map<RowMajor>(bM.d() + i * nv * nv, nv, nv) = data_.M;
       Eigen::Map<Eigen::VectorXd>(bh.d() + i * nv, nv) = data_.nle;
       if (jacobians) Eigen::Map<RowMajor>(bJ.d() + i * 6 * nv, 6, nv) = data_.J;
       for (Py_ssize_t s = 0; s < nj; ++s) {
@@ -205,8 +208,7 @@ void frame_terms(const bp::object &model_obj, const bp::object &data_obj, const 
   Eigen::Map<const Eigen::VectorXd> qi(bq.d(), nq), vi(bv.d(), nv);
   const Eigen::VectorXd zero = Eigen::VectorXd::Zero(nv);
   pinocchio::crba(model, data, RefVec(qi), pinocchio::Convention::LOCAL);
-  // the lower half from the upper, in the Data too (pin's Python crba leaves data.M symmetric)
-  data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
+  symmetrize(data.M);  // in the Data too, as pin's Python crba leaves it
   Eigen::Map<RowMajor>(bM.d(), nv, nv) = data.M;
   Eigen::Map<Eigen::VectorXd>(bh.d(), nv) = pinocchio::nonLinearEffects(model, data, RefVec(qi), RefVec(vi));
   pinocchio::forwardKinematics(model, data, RefVec(qi), RefVec(vi), RefVec(zero));

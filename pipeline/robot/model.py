@@ -164,9 +164,8 @@ class RobotModel:
     def __post_init__(self) -> None:
         self._data = self.model.createData()
         self._passes: ModelPasses | None = None  # made at the first batched pass, with a Data of its own
-        # per contact set: its frame ids, its contacts' rows and their sum
-        self._frame_tables: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray, int]] = {}
-        self._placement_ids: dict[tuple[str, ...], np.ndarray] = {}  # per name list: the frame ids of its contacts
+        # per contact list: its frame ids, its contacts' rows and their sum (the compiled calls' arguments)
+        self._contact_tables: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray, int]] = {}
         # q, joint -> slot and oMi (F, joints, 4, 4) of the last 4 batch_dynamics calls (frame_rotations reuses them)
         self._poses: list[tuple[np.ndarray, dict[int, int], np.ndarray]] = []
 
@@ -247,8 +246,7 @@ class RobotModel:
         self._data = self.model.createData()
         self._passes = None
         self._rows_cache.clear()
-        self._frame_tables.clear()
-        self._placement_ids.clear()
+        self._contact_tables.clear()
         self.contacts[contact.name] = contact
         self._frame_ids[contact.name] = fid
 
@@ -293,6 +291,17 @@ class RobotModel:
         if rows is None:
             rows = self._rows_cache[key] = sum(self._contact(n).rows for n in names)
         return rows
+
+    def _contact_table(self, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, int]:
+        """The frame ids (int64) and rows (int64) of the contacts ``names``, and their rows in all."""
+        key = tuple(names)
+        table = self._contact_tables.get(key)
+        if table is None:
+            contacts = [self._contact(n) for n in key]
+            table = self._contact_tables[key] = (np.array([self._frame_ids[c.name] for c in contacts], dtype=np.int64),
+                                                 np.array([c.rows for c in contacts], dtype=np.int64),
+                                                 self.contact_rows(key))
+        return table
 
     def _contacts_known(self, names: Sequence[str]) -> None:
         for n in names:
@@ -417,16 +426,9 @@ class RobotModel:
     def frame_dynamics(self, q: np.ndarray, v: np.ndarray, names: Sequence[str]) -> FrameDynamics:
         """``M``, ``h``, ``J_C`` and ``Jdot_C v`` of one state, sharing Pinocchio's passes."""
         q, v = self.check_state(q, v)
-        key = tuple(names)
-        table = self._frame_tables.get(key)
-        if table is None:
-            self._contacts_known(key)
-            rows = [self.contacts[n].rows for n in key]
-            table = self._frame_tables[key] = (np.array([self._frame_ids[n] for n in key], dtype=np.int64),
-                                               np.array(rows, dtype=np.int64), sum(rows))
         # crba, nonLinearEffects, forwardKinematics, computeJointJacobians, updateFramePlacements and the frames'
         # Jacobians and drifts, compiled, on self._data (the getters that read it after see the same state)
-        return FrameDynamics(*frame_terms(self.model, self._data, q, v, *table))
+        return FrameDynamics(*frame_terms(self.model, self._data, q, v, *self._contact_table(names)))
 
     def batch_dynamics(
         self, q: np.ndarray, v: np.ndarray, names: Sequence[str] | Sequence[Sequence[str]]
@@ -536,12 +538,7 @@ class RobotModel:
         if q is not None:
             q, _ = self.check_state(q)
             pin.framesForwardKinematics(self.model, self._data, q)
-        key = tuple(names)
-        ids = self._placement_ids.get(key)
-        if ids is None:
-            ids = self._placement_ids[key] = np.array([self._frame_ids[self._contact(n).name] for n in key],
-                                                      dtype=np.int64)
-        H = frame_placements(self.model, self._data, ids)  # compiled: one call for all of them
+        H = frame_placements(self.model, self._data, self._contact_table(names)[0])  # compiled: one call for all
         return H[:, :3, :3], H[:, :3, 3]
 
     def integrate(self, q: np.ndarray, v_dt: np.ndarray) -> np.ndarray:
